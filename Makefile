@@ -34,7 +34,7 @@ bench: $(STAMP)
 # the glass hemisphere at 4 mm on 1 and 2 ranks (about 30 min): time shares, Newton
 # iterations per step, serial against parallel history
 bench-hemisphere: $(STAMP)
-	VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow $(PY) benchmarks/hemisphere_glass.py
+	VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow $(PY) benchmarks/ranks.py
 
 clean:
 	rm -rf $(VENV) results build *.egg-info

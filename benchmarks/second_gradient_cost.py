@@ -90,6 +90,8 @@ CASES = {
     "hemisphere": ("hemisphere-glass.toml", {"output.images": False, "output.probes": []},
                    {"membrane": {"material.bending": 0.0}, "bending": {},
                     "with": {"second_gradient.alpha": ALPHA}}),
+    "interlock": ("hemisphere-interlock.toml", {"output.images": False, "output.probes": []},
+                  {"without": {"second_gradient.alpha": 0.0}, "with": {"second_gradient.alpha": 1.0}}),
 }
 
 

@@ -6,6 +6,13 @@ Generated blanks are centred on the origin: x in [-Lx/2, Lx/2], y in [-Ly/2, Ly/
 ``y_min``); solids span z in [z, z + thickness] with ``bottom`` and ``top`` faces.
 Meshes that carry interior-facet integrals are created facet-ghosted
 (``GhostMode.shared_facet``), and only those.
+
+Quadrilateral and hexahedral meshes whose every cell is a parallelogram (parallelepiped),
+as the generated structured blanks are, get a UFL domain that says so
+(:class:`AffineCellMesh`): UFL then treats the Jacobian as constant in each cell, which
+it is, and drops grad J from grad grad u. That is exact for such cells and makes the
+second-gradient kernels about 4x cheaper on hexahedra (benchmarks/second_gradient_cost.py);
+distorted cells keep the general chain rule.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import ufl
 from mpi4py import MPI
 
 from forming.gmsh_session import gmsh_session
@@ -36,6 +44,61 @@ class Blank:
     def num_cells(self) -> int:
         imap = self.mesh.topology.index_map(self.mesh.topology.dim)
         return imap.size_global
+
+
+class AffineCellMesh(ufl.Mesh):
+    """A UFL mesh of quadrilaterals or hexahedra that are all parallelograms or
+    parallelepipeds (checked by :func:`cells_are_affine`).
+
+    UFL asks ``is_piecewise_linear_simplex_domain`` to decide whether the Jacobian is
+    constant in a cell: its derivative rules then drop grad J, and cell volumes and facet
+    areas become |det J| times the reference measures. Both are exact for affine cells.
+    FFCx still evaluates J at every quadrature point from the coordinate element (its
+    tables decide that), so nothing but the chain rule changes. The only UFL quantity
+    that would be wrong, the simplex circumradius, is never used by forming.
+    """
+
+    def is_piecewise_linear_simplex_domain(self):
+        return True
+
+    def _ufl_signature_data_(self, renumbering):
+        # part of every form signature, hence of the JIT cache key: kernels compiled for
+        # affine cells must never be reused on a general mesh, nor the other way round
+        return ("AffineCellMesh", renumbering[self], self._ufl_coordinate_element)
+
+
+def cells_are_affine(mesh, rtol: float = 1e-10) -> bool:
+    """True if every cell of ``mesh`` (on every rank) is the affine image of its reference
+    cell: a degree-1 geometry whose vertices satisfy x_v = x_0 + J xi_v."""
+    import basix
+
+    if mesh.geometry.cmaps[0].degree != 1:
+        return False
+    ref = basix.geometry(getattr(basix.CellType, mesh.topology.cell_name()))
+    dofs = mesh.geometry.dofmaps[0]
+    x = mesh.geometry.x[:, : mesh.geometry.dim]
+    ok = True
+    if len(dofs):
+        xc = x[dofs]                                   # (cells, vertices, gdim)
+        tdim = ref.shape[1]
+        # J from the vertices along the reference axes: vertex 1, 2 (and 4) are e_1, e_2 (e_3)
+        axes = [int(np.argmax(np.all(np.isclose(ref, np.eye(tdim)[k]), axis=1))) for k in range(tdim)]
+        J = np.stack([xc[:, a] - xc[:, 0] for a in axes], axis=-1)  # (cells, gdim, tdim)
+        pred = xc[:, :1] + np.einsum("cij,vj->cvi", J, ref)
+        size = np.abs(J).max()
+        ok = bool(np.abs(pred - xc).max() <= rtol * max(size, 1e-300))
+    return mesh.comm.allreduce(ok, op=MPI.LAND)
+
+
+def with_affine_domain(mesh):
+    """``mesh`` itself, or the same mesh under an :class:`AffineCellMesh` domain when its
+    cells are non-simplex parallelograms or parallelepipeds."""
+    from dolfinx.mesh import Mesh
+
+    if mesh.ufl_domain().ufl_cell().is_simplex or not cells_are_affine(mesh):
+        return mesh
+    domain = AffineCellMesh(mesh.ufl_domain().ufl_coordinate_element())
+    return Mesh(mesh._cpp_object, domain)
 
 
 def _partitioner(ghosted: bool):
@@ -129,6 +192,6 @@ def make_blank(b: dict, comm=MPI.COMM_WORLD, ghosted: bool = False) -> Blank:
     if b.get("symmetry") == "quarter":
         # generated quarters and user meshes alike: the scene checked that both groups exist
         mirrors = {"x_min": np.array([-1.0, 0.0, 0.0]), "y_min": np.array([0.0, -1.0, 0.0])}
-    mesh = data.mesh
+    mesh = with_affine_domain(data.mesh)
     mesh.topology.create_connectivity(fdim, gdim)
     return Blank(mesh, data.facet_tags, boundaries, mirrors, ghosted)

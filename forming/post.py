@@ -88,6 +88,38 @@ def force_plot(history, path):
     plt.close(fig)
 
 
+def wrinkle_map(gauge, path, quarter=False):
+    """The wrinkles of ``gauge`` (forming.results.WrinkleGauge) seen from above: each
+    material point at its current x, y, coloured by its short-wave height (mm)."""
+    if gauge.probes is None:
+        return
+    x, w = gauge.field()                                   # collective: every rank
+    if gauge.problem.V.mesh.comm.rank != 0:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lim = max(float(np.abs(w).max()), 1e-12)
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    mirrors = ((1, 1), (-1, 1), (1, -1), (-1, -1)) if quarter else ((1, 1),)
+    for sx, sy in mirrors:
+        sc = ax.scatter(sx * x[:, 0], sy * x[:, 1], c=w, s=2, cmap="RdBu_r", vmin=-lim, vmax=lim,
+                        rasterized=True, linewidths=0)
+    i = int(np.argmax(np.abs(w)))
+    ax.plot(x[i, 0], x[i, 1], "k+", ms=12, label=f"largest: {abs(w[i]):.3g} mm")
+    fig.colorbar(sc, ax=ax, label="wrinkle height (mm)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(f"waves shorter than {gauge.length:g} mm (output.wrinkle_length)", fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def outline_plot(problem, path):
     """The blank's boundary nodes, initial and final, seen from above."""
     import matplotlib
@@ -140,3 +172,6 @@ def make_images(process, history):
     if process.comm.rank == 0:
         force_plot(history, out / "force.png")
     outline_plot(p, out / "outline.png")
+    wrinkles = getattr(process, "wrinkles", None)
+    if wrinkles is not None and wrinkles.probes is not None:
+        wrinkle_map(wrinkles, out / "wrinkles.png", quarter=process.scene["blank"]["symmetry"] == "quarter")

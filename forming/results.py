@@ -136,7 +136,8 @@ class Probes:
     """Material points (reference coordinates): displacement and shear angle, each value
     taken from the lowest rank that owns a cell containing the point."""
 
-    def __init__(self, mesh, points):
+    def __init__(self, mesh, points, outside: str = "raise"):
+        """``outside``: "raise" for points outside the blank, or "drop" them."""
         self.mesh = mesh
         self.points = np.array(points, dtype=float).reshape(-1, 3)
         if mesh.geometry.dim == 2 or mesh.topology.dim == 2:
@@ -159,6 +160,9 @@ class Probes:
         comm = mesh.comm
         gbest = np.zeros_like(best)
         comm.Allreduce(best, gbest, op=MPI.MIN)
+        if outside == "drop" and np.any(gbest == big):
+            keep = gbest != big
+            self.points, self.cells, best, gbest = self.points[keep], self.cells[keep], best[keep], gbest[keep]
         self.mine = (best == gbest) & (best != big)
         if np.any(gbest == big):
             bad = self.points[gbest == big]
@@ -234,44 +238,109 @@ def problem_pressure(problem):
     return sum(ps[1:], ps[0]) if ps else None
 
 
-def wrinkle_amplitude(problem, comm):
-    """Out-of-plane waviness of the blank around the punch axis (the z axis through x = y = 0).
+class WrinkleGauge:
+    """The wrinkle amplitude (mm): the short-wave out-of-plane waviness of the blank's
+    mid-surface around the punch axis (the z axis through x = y = 0), DESIGN.md section 6.
 
-    The current mid-surface points (solids: the bottom face) are binned by their current
-    distance r to the axis; in each ring, z is fitted linearly in r and the amplitude is half
-    the peak-to-peak residual. The result, the largest over the rings, is 0 for any
-    axisymmetric shape to within the curvature of z(r) across one ring (ring width = mesh
-    size), which a linear fit removes to second order.
+    Measured on fixed material points, so that it is a property of the displacement field
+    and not of the mesh that carries it: a grid of spacing s = (the blank's larger
+    reference side) / ``n`` on the mid-surface (solids: halfway through the thickness),
+    edges included. At each call, with x the points' current positions and r their
+    distance to the axis:
+
+    1. the axisymmetric part zbar(r) is the least-squares cubic spline of z over r with
+       knots every 2 s; w = z - zbar(r) is what is not axisymmetric (0 for an
+       axisymmetric draw, to the spline's accuracy);
+    2. the smooth part of w, its local quadratic least-squares fit over the material
+       disc of radius ``length`` around each point (weights (1 - d^2/length^2)^2), is the
+       draw's large-scale shape (the lobes of an anisotropic fabric, the lift of the
+       edges); the rest, w minus its fit, are the wrinkles: waves shorter than about
+       ``length``;
+    3. the amplitude is the largest |w - fit|.
+
+    ``length`` is the scene's ``output.wrinkle_length`` (default: the blank's larger side
+    / 20, 10 mm for a 200 mm blank). The smoothing matrix is built once (the points are
+    material, their neighbourhoods fixed); a call costs one evaluation of u at the points
+    and a sparse product. Plane blanks: 0.
     """
-    kin = problem.kin
-    if kin.kind == "plane":
-        return 0.0
-    V = problem.V
-    nloc = V.dofmap.index_map.size_local
-    X = V.tabulate_dof_coordinates()[:nloc]
-    U = problem.u.x.array.reshape(-1, kin.ncomp)[:nloc]
-    if kin.kind == "solid":
-        keep = np.abs(X[:, 2] - kin.z_bottom) < 1e-9 * max(1.0, kin.thickness)
-        X, U = X[keep], U[keep]
-    x = X + U
-    parts = comm.gather(x, root=0)
-    amp = 0.0
-    if comm.rank == 0:
-        x = np.concatenate(parts)
-        r = np.hypot(x[:, 0], x[:, 1])
-        h = problem.scene["blank"]["mesh_size"] or (r.max() / 40 if len(r) else 1.0)
-        if len(r):
-            bins = np.floor(r / h).astype(int)
-            for k in np.unique(bins):
-                sel = bins == k
-                if sel.sum() < 4:
-                    continue
-                rr, zz = r[sel], x[sel, 2]
-                A = np.vstack([np.ones_like(rr), rr - rr.mean(), (rr - rr.mean()) ** 2]).T
-                coef, *_ = np.linalg.lstsq(A, zz, rcond=None)
-                res = zz - A @ coef
-                amp = max(amp, 0.5 * (res.max() - res.min()))
-    return comm.bcast(float(amp), root=0)
+
+    def __init__(self, problem, length: float | None = None, n: int = 100):
+        self.problem = problem
+        kin = problem.kin
+        self.probes = None
+        if kin.kind == "plane":
+            return
+        mesh = problem.V.mesh
+        comm = mesh.comm
+        x = mesh.geometry.x
+        lo = comm.allreduce(x[:, :2].min(axis=0) if len(x) else np.full(2, np.inf), op=MPI.MIN)
+        hi = comm.allreduce(x[:, :2].max(axis=0) if len(x) else np.full(2, -np.inf), op=MPI.MAX)
+        side = float(max(hi - lo))
+        self.spacing = side / n
+        self.length = float(length) if length else side / (10.0 if problem.scene["blank"].get("symmetry") == "quarter" else 20.0)
+        nx = [max(2, int(round((hi[k] - lo[k]) / self.spacing)) + 1) for k in range(2)]
+        g = [np.linspace(lo[k], hi[k], nx[k]) for k in range(2)]
+        X, Y = np.meshgrid(*g, indexing="ij")
+        z = kin.z_bottom + 0.5 * kin.thickness if kin.kind == "solid" else 0.0
+        pts = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z)])
+        self.probes = Probes(mesh, pts, outside="drop")
+        self.smoother = _local_quadratic_smoother(self.probes.points[:, :2], self.length)
+
+    def field(self):
+        """(x, wrinkles): the points' current positions and their short-wave waviness."""
+        p = self.problem
+        U = self.probes.values(p.u)
+        x = self.probes.points[:, :3].copy()
+        if p.kin.kind == "shell":
+            x[:, 2] = 0.0
+        x[:, : U.shape[1]] += U
+        w = x[:, 2] - _axisymmetric_fit(np.hypot(x[:, 0], x[:, 1]), x[:, 2], 2.0 * self.spacing)
+        return x, w - self.smoother @ w
+
+    def __call__(self) -> float:
+        if self.probes is None:
+            return 0.0
+        return float(np.abs(self.field()[1]).max())
+
+
+def _axisymmetric_fit(r, z, knot_spacing):
+    """The least-squares cubic spline zbar(r) (knots every ``knot_spacing``, dropped where
+    a knot interval holds no point) evaluated at r."""
+    from scipy.interpolate import make_lsq_spline
+
+    order = np.argsort(r)
+    rs, zs = r[order], z[order]
+    k = 3
+    inner = np.arange(rs[0], rs[-1], knot_spacing)[1:]
+    # keep knots with data between consecutive ones (Schoenberg-Whitney)
+    counts = np.histogram(rs, bins=np.concatenate([[rs[0]], inner, [rs[-1]]]))[0]
+    inner = inner[(counts[:-1] > k) & (counts[1:] > k)]
+    t = np.concatenate([[rs[0]] * (k + 1), inner, [rs[-1]] * (k + 1)])
+    spl = make_lsq_spline(rs, zs, t, k=k)
+    return spl(r)
+
+
+def _local_quadratic_smoother(X, radius):
+    """Sparse S with (S w)_i the value at X_i of the weighted least-squares quadratic fit
+    of w over the points within ``radius`` of X_i."""
+    import scipy.sparse as sp
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(X)
+    rows, cols, vals = [], [], []
+    for i, nb in enumerate(tree.query_ball_point(X, radius)):
+        nb = np.asarray(nb)
+        d = (X[nb] - X[i]) / radius
+        A = np.column_stack([np.ones(len(nb)), d[:, 0], d[:, 1], d[:, 0] ** 2, d[:, 0] * d[:, 1], d[:, 1] ** 2])
+        wgt = (1.0 - (d ** 2).sum(axis=1)) ** 2
+        # value at the centre of the fit: e0 . (A^T W A)^-1 A^T W w
+        c = np.linalg.solve((A * wgt[:, None]).T @ A, np.eye(6)[0])
+        row = (A @ c) * wgt
+        rows.append(np.full(len(nb), i))
+        cols.append(nb)
+        vals.append(row)
+    n = len(X)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
 # --- checkpoints ---------------------------------------------------------------------

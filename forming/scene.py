@@ -39,7 +39,7 @@ CONTACT_KEYS = ("method", "stiffness", "friction", "tolerance", "max_updates", "
 BOUNDARY_KEYS = ("where", "displacement", "picture_frame")
 PROCESS_KEYS = ("steps", "max_cutbacks", "stabilization", "growth", "easy_iterations", "ramp_forces")
 SOLVER_KEYS = ("linear", "rtol", "atol", "stol", "max_iterations", "line_search", "objective")
-OUTPUT_KEYS = ("directory", "every", "images", "probes", "checkpoint_every")
+OUTPUT_KEYS = ("directory", "every", "images", "probes", "checkpoint_every", "wrinkle_length")
 
 
 class SceneError(Exception):
@@ -542,7 +542,10 @@ def _validate_output(ck, d, name, blank):
          "every": ck.positive(t, "every", p, 1, integer=True),
          "images": ck.boolean(t, "images", p, True),
          "checkpoint_every": ck.number(t, "checkpoint_every", p, 10, lo=0, integer=True,
-                                       what="an integer >= 0 (0: no checkpoints)")}
+                                       what="an integer >= 0 (0: no checkpoints)"),
+         # mm; None: the blank's larger side / 20 (forming.results.WrinkleGauge)
+         "wrinkle_length": ck.number(t, "wrinkle_length", p, None, lo=0.0, lo_open=True,
+                                     what="a length > 0 (mm): waves shorter than it are wrinkles")}
     probes = t.get("probes", [])
     ok = isinstance(probes, list) and all(
         isinstance(q, list) and len(q) in (2, 3) and all(_is_number(c) for c in q) for q in probes)

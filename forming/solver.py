@@ -281,6 +281,7 @@ class Process:
         mesh = p.V.mesh
         self.probes = res.Probes(mesh, s["output"]["probes"]) if s["output"]["probes"] else None
         self.diagonal = self._diagonal_pairs()
+        self.wrinkles = res.WrinkleGauge(p, length=s["output"]["wrinkle_length"])
         # discontinuous: cell-local values, so their maximum and the probes' values do not
         # depend on how the mesh is partitioned
         S = fem.functionspace(mesh, ("Discontinuous Lagrange", p.V.ufl_element().degree))
@@ -344,7 +345,7 @@ class Process:
         row = {"step": step, "stroke_mm": self.stroke(tau), "time_fraction": tau,
                "max_shear_deg": comm.allreduce(local_max, op=MPI.MAX),
                "mean_shear_deg": comm.allreduce(fem.assemble_scalar(self.abs_shear_form), op=MPI.SUM) / self.area,
-               "wrinkle_amplitude_mm": res.wrinkle_amplitude(p, comm),
+               "wrinkle_amplitude_mm": self.wrinkles(),
                "energy_mJ": p.copies * self.solver.energy_value(),
                "newton_iterations": its, "wall_s": self.timer.elapsed(),
                "residual_norm": self.solver.residual_norm if step else 0.0,

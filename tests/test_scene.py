@@ -203,6 +203,8 @@ BAD = {
     "layers-zero": ("solid", "blank.layers", 0, "blank.layers", ["a positive integer"]),
     "steps-zero": ("press", "process.steps", 0, "process.steps", ["a positive integer"]),
     "every-zero": ("press", "output.every", 0, "output.every", ["a positive integer"]),
+    "wrinkle-length-zero": ("press", "output.wrinkle_length", 0.0, "output.wrinkle_length", ["a length > 0"]),
+    "wrinkle-length-string": ("press", "output.wrinkle_length", "short", "output.wrinkle_length", ["a length > 0"]),
     "degree-zero": ("strip", "blank.degree", 0, "blank.degree", ["an integer from 1 to 4"]),
     "degree-five": ("strip", "blank.degree", 5, "blank.degree", ["an integer from 1 to 4"]),
     "normal-zero": ("press", "tools.die.normal", [0.0, 0.0, 0.0], "tools.die.normal", ["non-zero length"]),
@@ -526,7 +528,7 @@ def test_defaults_are_filled_in():
     assert s["solver"] == {"linear": "mumps", "rtol": 1e-8, "atol": 1e-10, "stol": 1e-12,
                            "max_iterations": 25, "line_search": "bt", "objective": "auto"}
     assert s["output"] == {"directory": "results/strip", "every": 1, "images": True,
-                           "checkpoint_every": 10, "probes": [[25.0, 5.0, 0.0]]}
+                           "checkpoint_every": 10, "probes": [[25.0, 5.0, 0.0]], "wrinkle_length": None}
     assert s["tools"] == [] and s["contact"] is None and s["second_gradient"] is None
     assert not s.needs_interior_facets
 

@@ -507,3 +507,56 @@ def test_facet_integrals_serial_equal_parallel():
     for key, ref in serial["values"].items():
         assert parallel["values"][key] == pytest.approx(ref, rel=1e-12, abs=1e-14), key
     assert serial["ghost_cells"] == 0 and parallel["ghost_cells"] > 0   # facets shared by ranks
+
+
+# ------------------------------------------------------------------------------------
+# affine quadrilaterals and hexahedra (forming.blank.AffineCellMesh)
+
+
+def _sg_values(msh, kind):
+    """Energy, residual norm and Jacobian norm of W_II + C0-IP at a smooth nonlinear u."""
+    cls = {"plane": Plane, "solid": Solid}[kind]
+    kin = cls(msh, 2.0, [30.0, 120.0], 0.0)
+    V = fem.functionspace(msh, ("Lagrange", 2, (kin.ncomp,)))
+    u = fem.Function(V)
+    u.interpolate(lambda x: np.vstack([0.1 * np.sin(x[0] / 7.0) * x[1], 0.05 * np.cos(x[1] / 5.0) * x[0],
+                                       0.02 * x[0] * x[1]][:kin.ncomp]))
+    sg = SecondGradient(kin, alpha=0.7, beta=0.4)
+    E = sg.energy(u, ufl.Measure("dS", domain=msh), ())
+    R = fem_petsc.assemble_vector(_form(ufl.derivative(E, u)))
+    A = fem_petsc.assemble_matrix(_form(ufl.derivative(ufl.derivative(E, u), u)))
+    A.assemble()
+    e = msh.comm.allreduce(fem.assemble_scalar(_form(E)), op=MPI.SUM)
+    return e, R.norm(), A.norm()
+
+
+@pytest.mark.parametrize("kind", ["plane", "solid"])
+def test_affine_cell_domain_gives_the_same_second_gradient(kind):
+    """On rectangular cells grad J = 0, so the affine domain's kernels (which drop it from
+    grad grad u) must give the general chain rule's values to round-off; a distorted
+    mesh must not be declared affine."""
+    from forming.blank import AffineCellMesh, cells_are_affine, with_affine_domain
+
+    if kind == "plane":
+        msh = mesh.create_rectangle(MPI.COMM_WORLD, [[0, 0], [30, 20]], [6, 4], mesh.CellType.quadrilateral,
+                                    ghost_mode=mesh.GhostMode.shared_facet)
+    else:
+        msh = mesh.create_box(MPI.COMM_WORLD, [[0, 0, 0], [30, 20, 2]], [4, 3, 1], mesh.CellType.hexahedron,
+                              ghost_mode=mesh.GhostMode.shared_facet)
+    affine = with_affine_domain(msh)
+    assert isinstance(affine.ufl_domain(), AffineCellMesh)
+    general = _sg_values(msh, kind)
+    fast = _sg_values(affine, kind)
+    # the same arithmetic up to the order of the operations: 1e-12 relative
+    assert np.allclose(fast, general, rtol=1e-12, atol=0.0), (fast, general)
+    # the kernels differ (else the JIT cache would hand one for the other)
+    V = fem.functionspace(msh, ("Lagrange", 2))
+    Va = fem.functionspace(affine, ("Lagrange", 2))
+    sig = [(ufl.inner(ufl.grad(ufl.grad(fem.Function(W))), ufl.grad(ufl.grad(fem.Function(W)))) * ufl.dx).signature()
+           for W in (V, Va)]
+    assert sig[0] != sig[1]
+    # a distorted mesh keeps the general domain
+    x = msh.geometry.x
+    x[:, 0] += 0.3 * np.sin(0.7 * x[:, 0] + x[:, 1] ** 2)   # not a shear of whole rows
+    assert not cells_are_affine(msh)
+    assert type(with_affine_domain(msh).ufl_domain()) is ufl.Mesh

@@ -1,4 +1,5 @@
-"""The glass hemisphere (demos/hemisphere-glass.toml) on 1 and 2 ranks, in one run.
+"""A scene on 1 and 2 ranks, in one run (default: the glass hemisphere,
+demos/hemisphere-glass.toml; ``--scene`` another, e.g. demos/hemisphere-interlock.toml).
 
 Runs the scene serially and under ``mpiexec -n 2`` one after the other (same machine,
 same moment: compare the ratios, not the absolute times of different days), then
@@ -8,10 +9,10 @@ rest (Python: predictor, measurements, output, set-up), from each run's summary.
 and the largest difference between the two histories, relative to each column's scale
 (the issue asks for 1e-6).
 
-    python benchmarks/hemisphere_glass.py [--set KEY=VALUE ...] [--out DIR]
+    python benchmarks/ranks.py [--scene TOML] [--set KEY=VALUE ...] [--out DIR] [--report-only]
 
 e.g. ``--set blank.mesh_size=8`` for a quick look. Writes DIR/report.md (default
-results/bench-hemisphere-glass).
+results/bench-ranks-NAME, NAME the scene file's stem).
 """
 
 from __future__ import annotations
@@ -27,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "demos" / "hemisphere-glass.toml"
 
 
-def run(ranks, out, sets):
-    cmd = [sys.executable, "-m", "forming", "run", str(SCENE), "--out", str(out), "--quiet"]
+def run(scene, ranks, out, sets):
+    cmd = [sys.executable, "-m", "forming", "run", str(scene), "--out", str(out), "--quiet"]
     for s in sets:
         cmd += ["--set", s]
     if ranks > 1:
@@ -70,23 +71,25 @@ def largest_difference(a, b, skip=ROUND_OFF):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default=str(SCENE))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench-hemisphere-glass"))
+    ap.add_argument("--out", default=None)
     ap.add_argument("--report-only", action="store_true", help="tabulate the runs already in --out")
     args = ap.parse_args()
-    out = Path(args.out)
+    scene = Path(args.scene).resolve()
+    out = Path(args.out or ROOT / "results" / f"bench-ranks-{scene.stem}")
     rows = []
     for ranks in (1, 2):
         if args.report_only:
             s = json.loads((out / f"ranks{ranks}" / "summary.json").read_text())
             code = 0 if s["converged"] else 3
         else:
-            code, s = run(ranks, out / f"ranks{ranks}", args.set)
+            code, s = run(scene, ranks, out / f"ranks{ranks}", args.set)
         t = s["time_s"]
         total = t["total"]
         python = total - t.get("assembly", 0) - t.get("linear_solve", 0) - t.get("compile", 0)
         rows.append((ranks, code, s, t, total, python))
-    lines = [f"# {SCENE.name} {' '.join(args.set)}", "",
+    lines = [f"# {scene.name} {' '.join(args.set)}", "",
              "| ranks | exit | stroke mm | wall s | steps | cutbacks | Newton its/step | assembly | linear | compile | Python |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for ranks, code, s, t, total, python in rows:
