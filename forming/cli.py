@@ -94,7 +94,24 @@ def main(argv=None) -> int:
             return EXIT_OK
     except SceneError as err:
         return _report_invalid(err)
+    except Exception:
+        _abort_others()
+        raise
     return EXIT_ERROR
+
+
+def _abort_others():
+    """An unexpected error on one rank of a parallel run: print it and abort every rank
+    (the others would otherwise wait for it forever in their next collective call)."""
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.size > 1:
+        import traceback
+
+        traceback.print_exc()
+        sys.stderr.write(f"forming: rank {MPI.COMM_WORLD.rank} failed; aborting all ranks\n")
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(EXIT_ERROR)
 
 
 def _run(args):

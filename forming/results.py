@@ -273,8 +273,9 @@ class WrinkleGauge:
         mesh = problem.V.mesh
         comm = mesh.comm
         x = mesh.geometry.x
-        lo = comm.allreduce(x[:, :2].min(axis=0) if len(x) else np.full(2, np.inf), op=MPI.MIN)
-        hi = comm.allreduce(x[:, :2].max(axis=0) if len(x) else np.full(2, -np.inf), op=MPI.MAX)
+        lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+        comm.Allreduce(x[:, :2].min(axis=0) if len(x) else np.full(2, np.inf), lo, op=MPI.MIN)
+        comm.Allreduce(x[:, :2].max(axis=0) if len(x) else np.full(2, -np.inf), hi, op=MPI.MAX)
         side = float(max(hi - lo))
         self.spacing = side / n
         self.length = float(length) if length else side / (10.0 if problem.scene["blank"].get("symmetry") == "quarter" else 20.0)

@@ -285,3 +285,30 @@ def test_mesh_into_a_new_directory(tmp_path):
     proc = forming("mesh", scene(tmp_path, VALID), "--out", out)
     assert proc.returncode == 0, proc.stderr
     assert out.is_file()
+
+
+@pytest.mark.mpi
+def test_an_error_on_one_rank_aborts_every_rank(tmp_path):
+    """Principle 2, never hang: an unexpected error on rank 1 only (injected into the run)
+    must end the whole parallel run with a nonzero code, not leave rank 0 waiting in a
+    collective call forever."""
+    script = tmp_path / "fail_on_one_rank.py"
+    script.write_text(
+        "import sys\n"
+        "import forming\n"
+        "from mpi4py import MPI\n"
+        "import forming.solver as solver\n"
+        "def broken(*args, **kwargs):\n"
+        "    if MPI.COMM_WORLD.rank == 1:\n"
+        "        raise RuntimeError('injected failure on rank 1')\n"
+        "    MPI.COMM_WORLD.barrier()\n"
+        "solver.run_scene = broken\n"
+        "from forming.cli import main\n"
+        f"sys.exit(main(['run', {str(Path(__file__).parent.parent / 'demos' / 'strip-svk.toml')!r}, "
+        f"'--out', {str(tmp_path / 'out')!r}, '--quiet']))\n")
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    # the strip alone takes ~10 s; 120 s means a hang, not a slow machine
+    proc = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode != 0
+    assert "injected failure on rank 1" in proc.stderr + proc.stdout
