@@ -10,7 +10,10 @@ in variants side by side in one run:
   friction, force-controlled holder): ``membrane`` (``material.bending = 0``: nothing
   of the second gradient, no interior facets), ``bending`` (the demo: the fabric's
   bending, a C0-IP energy itself) and ``with`` (``[second_gradient] alpha = 0.5``, beta
-  = alpha, plus the bending).
+  = alpha, plus the bending);
+- interlock (demos/hemisphere-interlock.toml, solid, Q2 hexahedra, h = 10 mm, three
+  tools, force-controlled holder): ``without`` (``second_gradient.alpha = 0``) and
+  ``with`` (the demo, alpha = beta = 1 N).
 
 One Newton iteration = residual assembly + Jacobian assembly + MUMPS LU factorisation
 (numeric; the symbolic one is reused by SNES while the pattern is unchanged) and solve,
@@ -21,7 +24,7 @@ pressed 10 mm into the blank (the costs do not depend on the values; MUMPS null-
 detection is on, for the membrane). ``compile`` is the form compilation of the whole
 scene (FFCx + C compiler) in a fresh JIT cache, as ``summary.json`` reports it.
 
-    python benchmarks/second_gradient_cost.py [--repeat N] [--quick] [--only bias|hemisphere]
+    python benchmarks/second_gradient_cost.py [--repeat N] [--quick] [--only bias|hemisphere|interlock]
 
 prints the table (and writes it to --out as second_gradient_cost.md). The goal of
 issue 6 is a ratio with/without of at most 3 per iteration.
@@ -35,6 +38,24 @@ Measured on 2026-12-13, 1 rank, a shared 2-core machine under load (times in ms)
 | hemisphere | membrane | 19683 | 927369 | 10.3 | 26.5 | 235.9 | 112.6 | 375.0 | 1.00 |
 | hemisphere | bending | 19683 | 2730105 | 44.0 | 51.1 | 620.8 | 690.7 | 1362.6 | 3.63 |
 | hemisphere | with | 19683 | 2730105 | 75.3 | 58.9 | 681.3 | 706.5 | 1446.7 | 3.86 |
+
+Later the same day, after the affine-cell domain (forming.blank.AffineCellMesh: UFL
+drops grad J from grad grad u on the structured blanks' rectangles and boxes, exact
+there), ``--only bias`` and ``--only interlock --warm --repeat 2``, each one run:
+
+| case | variant | dofs | nnz | compile (s) | residual | Jacobian | LU + solve | iteration | ratio |
+|---|---|---|---|---|---|---|---|---|---|
+| bias | without | 6642 | 206724 | 1.5 | 1.6 | 7.1 | 12.7 | 21.3 | 1.00 |
+| bias | with | 6642 | 602820 | 14.0 | 8.7 | 69.8 | 70.0 | 148.5 | 6.98 |
+| interlock | without | 6615 | 1003833 | 13.3 | 49.5 | 280.5 | 165.2 | 495.2 | 1.00 |
+| interlock | with | 6615 | 3260817 | 218.9 | 505.0 | 2763.9 | 725.9 | 3994.8 | 8.07 |
+
+The interlock's ``with`` before the affine domain, in a run of its own just before:
+residual 1208.7, Jacobian 4978.1, LU 1114.6 ms, 15.1x (its ``without``: 483.8 ms).
+On the plane quadrilaterals of the bias extension the gain is small (the 2D grad J terms
+are few); compiling with -O3 -march=native (a dolfinx_jit_options.json) made the
+interlock's kernels ~1.6x faster but its compile 493 s, and the ratio 9.6x (the
+first-gradient kernels gain more).
 
 Not yet the goal, and not reachable by the kernels alone: the interior-facet terms couple
 the dofs of both cells of every facet, so the Jacobian has 2.9x the nonzeros of the
