@@ -243,8 +243,8 @@ class WrinkleGauge:
     mid-surface around the punch axis (the z axis through x = y = 0), DESIGN.md section 6.
 
     Measured on fixed material points, so that it is a property of the displacement field
-    and not of the mesh that carries it: a grid of spacing s = (the blank's larger
-    reference side) / ``n`` on the mid-surface (solids: halfway through the thickness),
+    and not of the mesh that carries it: a grid of spacing s = (the larger reference side
+    of the part modelled: a quarter's for a quarter model) / ``n`` on the mid-surface (solids: halfway through the thickness),
     edges included. At each call, with x the points' current positions and r their
     distance to the axis:
 
@@ -276,9 +276,10 @@ class WrinkleGauge:
         lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
         comm.Allreduce(x[:, :2].min(axis=0) if len(x) else np.full(2, np.inf), lo, op=MPI.MIN)
         comm.Allreduce(x[:, :2].max(axis=0) if len(x) else np.full(2, -np.inf), hi, op=MPI.MAX)
-        side = float(max(hi - lo))
+        side = float(max(hi - lo))                    # of the part modelled (a quarter's half)
         self.spacing = side / n
-        self.length = float(length) if length else side / (10.0 if problem.scene["blank"].get("symmetry") == "quarter" else 20.0)
+        blank_side = side * (2.0 if problem.scene["blank"].get("symmetry") == "quarter" else 1.0)
+        self.length = float(length) if length else blank_side / 20.0
         nx = [max(2, int(round((hi[k] - lo[k]) / self.spacing)) + 1) for k in range(2)]
         g = [np.linspace(lo[k], hi[k], nx[k]) for k in range(2)]
         X, Y = np.meshgrid(*g, indexing="ij")
