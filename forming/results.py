@@ -317,9 +317,18 @@ def _axisymmetric_fit(r, z, knot_spacing):
     # keep knots with data between consecutive ones (Schoenberg-Whitney)
     counts = np.histogram(rs, bins=np.concatenate([[rs[0]], inner, [rs[-1]]]))[0]
     inner = inner[(counts[:-1] > k) & (counts[1:] > k)]
-    t = np.concatenate([[rs[0]] * (k + 1), inner, [rs[-1]] * (k + 1)])
-    spl = make_lsq_spline(rs, zs, t, k=k)
-    return spl(r)
+    while rs[-1] - rs[0] > 1e-12 * max(1.0, abs(rs[-1])):
+        t = np.concatenate([[rs[0]] * (k + 1), inner, [rs[-1]] * (k + 1)])
+        try:
+            fit = make_lsq_spline(rs, zs, t, k=k)(r)
+            if np.all(np.isfinite(fit)):
+                return fit
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+        if len(inner) == 0:
+            break
+        inner = inner[::2][1:] if len(inner) > 1 else inner[:0]       # coarser knots and retry
+    return np.full_like(z, zs.mean())                  # too few distinct radii for a cubic
 
 
 def _local_quadratic_smoother(X, radius):

@@ -109,3 +109,16 @@ def test_same_field_same_amplitude_on_two_meshes(kind, cell):
 def test_plane_blank_has_no_wrinkles():
     p = blank_problem("plane", 10.0, "quadrilateral")
     assert WrinkleGauge(p)() == 0.0
+
+
+def test_axisymmetric_fit_degenerate_radii_stay_finite():
+    """Principle 2, never NaN: points at one or two radii (no cubic spline exists) give
+    the mean, and a smooth profile is fitted to the spline's accuracy."""
+    from forming.results import _axisymmetric_fit
+
+    assert np.allclose(_axisymmetric_fit(np.full(20, 3.0), np.arange(20.0), 0.1), 9.5)
+    two = np.repeat([0.0, 1.0], 5)
+    assert np.allclose(_axisymmetric_fit(two, 2 * two, 0.1), 1.0)
+    r = np.linspace(0.0, 10.0, 1000)
+    # cubic spline, knots every 0.5: error ~ h^4 |z''''| / 384 = 1.6e-4 for sin
+    assert np.abs(_axisymmetric_fit(r, np.sin(r), 0.5) - np.sin(r)).max() < 2e-4
