@@ -46,6 +46,12 @@ class Kinematics:
         #: yarn directions in the reference configuration (UFL vectors of length tdim)
         self.D = [ufl.as_vector([float(c) for c in d]) for d in self.D_np]
 
+    @property
+    def mid_surface_mesh_z(self) -> float:
+        """z of the reference mid-surface in the mesh's coordinates: halfway through a
+        solid; 0 for the 2D meshes of shells and plane blanks (material points there)."""
+        return self.z_bottom + 0.5 * self.thickness if self.tdim == 3 else 0.0
+
     # --- deformation ---------------------------------------------------------------
     def reference_gradient(self):
         """d(reference placement)/dX: the identity, or the 3x2 embedding for shells."""

@@ -173,5 +173,5 @@ def make_images(process, history):
         force_plot(history, out / "force.png")
     outline_plot(p, out / "outline.png")
     wrinkles = getattr(process, "wrinkles", None)
-    if wrinkles is not None and wrinkles.probes is not None:
+    if wrinkles is not None:
         wrinkle_map(wrinkles, out / "wrinkles.png", quarter=process.scene["blank"]["symmetry"] == "quarter")

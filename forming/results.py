@@ -283,18 +283,14 @@ class WrinkleGauge:
         nx = [max(2, int(round((hi[k] - lo[k]) / self.spacing)) + 1) for k in range(2)]
         g = [np.linspace(lo[k], hi[k], nx[k]) for k in range(2)]
         X, Y = np.meshgrid(*g, indexing="ij")
-        z = kin.z_bottom + 0.5 * kin.thickness if kin.kind == "solid" else 0.0
-        pts = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z)])
+        pts = np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, kin.mid_surface_mesh_z)])
         self.probes = Probes(mesh, pts, outside="drop")
         self.smoother = _local_quadratic_smoother(self.probes.points[:, :2], self.length)
 
     def field(self):
         """(x, wrinkles): the points' current positions and their short-wave waviness."""
-        p = self.problem
-        U = self.probes.values(p.u)
-        x = self.probes.points[:, :3].copy()
-        if p.kin.kind == "shell":
-            x[:, 2] = 0.0
+        U = self.probes.values(self.problem.u)
+        x = self.probes.points.copy()                  # shells: z = 0, u_z from the mid-surface
         x[:, : U.shape[1]] += U
         w = x[:, 2] - _axisymmetric_fit(np.hypot(x[:, 0], x[:, 1]), x[:, 2], 2.0 * self.spacing)
         return x, w - self.smoother @ w

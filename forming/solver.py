@@ -322,8 +322,7 @@ class Process:
         x0 = -0.5 * size[0] if b["symmetry"] == "full" else 0.0
         # off-grid fractions: the points fall inside cells, not on the mesh's lines
         t = x0 + L * (np.arange(n) + 0.377) / n
-        kin = self.problem.kin
-        z = kin.z_bottom + 0.5 * kin.thickness if kin.kind == "solid" else 0.0
+        z = self.problem.kin.mid_surface_mesh_z
         pts = [(t[i], t[j]) for i in range(n) for j in range(n) if i < j]
         both = [(x, y, z) for x, y in pts] + [(y, x, z) for x, y in pts]
         return res.Probes(self.problem.V.mesh, both)
