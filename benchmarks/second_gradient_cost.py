@@ -25,6 +25,7 @@ detection is on, for the membrane). ``compile`` is the form compilation of the w
 scene (FFCx + C compiler) in a fresh JIT cache, as ``summary.json`` reports it.
 
     python benchmarks/second_gradient_cost.py [--repeat N] [--quick] [--only bias|hemisphere|interlock]
+                                                [--mesh-size H] [--warm]
 
 prints the table (and writes it to --out as second_gradient_cost.md). The goal of
 issue 6 is a ratio with/without of at most 3 per iteration.
@@ -202,11 +203,13 @@ def iteration_cost(proc, repeat):
     return best
 
 
-def run_case(case, repeat, quick):
+def run_case(case, repeat, quick, mesh_size=None):
     name, base, variants = CASES[case]
     base = dict(base)
     if quick:
         base["blank.mesh_size"] = 5.0 if case == "bias" else 8.0
+    if mesh_size:
+        base["blank.mesh_size"] = mesh_size
     procs, compile_s = {}, {}
     for v, over in variants.items():
         t0 = time.perf_counter()
@@ -239,8 +242,8 @@ def _tau(proc):
 
 def table(results):
     head = (f"| case | variant | dofs | nnz | compile (s) | residual (ms) | Jacobian (ms) | LU + solve (ms) | "
-            f"iteration (ms) | ratio | assembly ratio | LU ratio |")
-    lines = [head, "|" + "---|" * 12]
+            f"iteration (ms) | ratio | assembly ratio | LU ratio | LU / iteration without |")
+    lines = [head, "|" + "---|" * 13]
     for case, rows in results.items():
         base = rows["without"] if "without" in rows else rows["membrane"]
         for v, r in rows.items():
@@ -248,7 +251,7 @@ def table(results):
             lines.append(f"| {case} | {v} | {r['dofs']} | {int(r['nnz'])} | {r['compile']:.1f} | "
                          f"{1e3 * r['residual']:.1f} | {1e3 * r['jacobian']:.1f} | {1e3 * r['lu']:.1f} | "
                          f"{1e3 * r['iteration']:.1f} | {r['iteration'] / base['iteration']:.2f} | {asm:.2f} | "
-                         f"{r['lu'] / base['lu']:.2f} |")
+                         f"{r['lu'] / base['lu']:.2f} | {r['lu'] / base['iteration']:.2f} |")
     return "\n".join(lines)
 
 
@@ -257,12 +260,13 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="coarser meshes (5 and 8 mm)")
     ap.add_argument("--only", choices=list(CASES), default=None)
+    ap.add_argument("--mesh-size", type=float, default=None, help="the blank's mesh size (mm), instead of the demo's")
     ap.add_argument("--warm", action="store_true", help="keep the JIT cache (compile times then are cache hits)")
     ap.add_argument("--out", default="results/benchmarks/second-gradient-cost")
     args = ap.parse_args(argv)
     results = {}
     for case in ([args.only] if args.only else list(CASES)):
-        results[case] = run_case(case, args.repeat, args.quick)
+        results[case] = run_case(case, args.repeat, args.quick, args.mesh_size)
     if MPI.COMM_WORLD.rank == 0:
         text = (f"{MPI.COMM_WORLD.size} rank(s); ratio = iteration / iteration without (bias) or of the "
                 f"membrane (hemisphere)\n\n" + table(results) + "\n")
