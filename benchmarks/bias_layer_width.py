@@ -175,7 +175,7 @@ def widths(t, g, h):
     return w, w1090, wslope, gA, gB, t0
 
 
-def layer_width(alpha, h, out, steps, scale=1.0, K_el=None):
+def layer_width(alpha, h, out, steps, scale=1.0, K_el=None, method="interior_penalty"):
     L0 = scale * (H - W)
     d2 = 0.5 * (math.sqrt(2.0) * L0 * math.cos(math.radians(30.0)) - L0)   # ideal central shear 30
     over = {"blank.size": [scale * H, scale * W], "blank.mesh_size": h, "process.steps": steps, "output.images": False, "material.K_el": K_EL if K_el is None else K_el,
@@ -183,6 +183,7 @@ def layer_width(alpha, h, out, steps, scale=1.0, K_el=None):
             "output.every": 1000, "output.checkpoint_every": 0}
     if alpha > 0:
         over["second_gradient.alpha"] = alpha
+        over["second_gradient.method"] = method
     scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over)
     t0 = time.perf_counter()
     r = forming.run(scene, out=out)
@@ -210,6 +211,8 @@ def main(argv=None):
     ap.add_argument("--from-csv", default=None, help="rewrite the table of a layer_width.csv (no runs)")
     ap.add_argument("--K-el", type=float, default=K_EL, help="yarn stiffness K_el, MPa")
     ap.add_argument("--scale", type=float, default=1.0, help="specimen size over the demo's (200 x 100 mm)")
+    ap.add_argument("--method", default="interior_penalty", choices=("interior_penalty", "micromorphic"),
+                    help="second_gradient.method")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -226,7 +229,8 @@ def main(argv=None):
         pairs = [tuple(float(x) for x in p.split(":")) for p in args.only.split(",")]
     rows, profiles = [], {}
     for h, a in pairs:
-        row, g = layer_width(a, h, out / f"a{a:g}_h{h:g}_s{args.scale:g}", args.steps, args.scale, args.K_el)
+        row, g = layer_width(a, h, out / f"a{a:g}_h{h:g}_s{args.scale:g}", args.steps, args.scale, args.K_el,
+                             args.method)
         rows.append(row)
         profiles[(h, a)] = g
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)

@@ -91,6 +91,26 @@ restriction to the first-gradient pattern (GMRES, BiCGStab: no convergence in 20
 iterations on the bias extension).
 Reproduce: ``python benchmarks/second_gradient_cost.py`` (about 5 minutes, most of it
 compiling the hemisphere's forms).
+
+The way out, for plane blanks: ``second_gradient.method = "micromorphic"``
+(forming.micromorphic; the study behind it: benchmarks/second_gradient_micromorphic.py),
+a field theta for i12 with cell integrals only, so that the matrix keeps the
+first-gradient pattern with one more dof per node. The bias extension's third variant,
+``--only bias --warm --repeat 5``, 2026-12-13, one run on a shared machine (two other
+jobs running):
+
+| case | variant | dofs | nnz | residual | Jacobian | LU + solve | iteration | ratio | assembly ratio | LU ratio | LU / iteration without |
+|---|---|---|---|---|---|---|---|---|---|---|---|
+| bias | without | 6642 | 206724 | 1.7 | 7.2 | 14.8 | 23.8 | 1.00 | 1.00 | 1.00 | 0.62 |
+| bias | with | 6642 | 602820 | 8.8 | 70.4 | 76.7 | 156.0 | 6.56 | 8.89 | 5.17 | 3.23 |
+| bias | micromorphic | 9963 | 465129 | 2.9 | 14.4 | 41.1 | 58.4 | 2.46 | 1.93 | 2.77 | 1.73 |
+
+The micromorphic iteration is 2.46x one without the second gradient (2.1-2.6x in the
+prototype's runs on 2.5 and 1.25 mm), the interior penalty's 6.56x. On the glass
+hemisphere the scene without ``[second_gradient]`` already has the interior facets of
+its fabric's bending, and adding the second gradient costs 1.06x (the table above); the
+interlock (solid, interior penalty: the micromorphic field is for plane blanks) stays at
+9.1x.
 """
 
 from __future__ import annotations
@@ -121,7 +141,8 @@ from forming.solver import Process  # noqa: E402
 ALPHA = 0.5
 CASES = {
     "bias": ("bias-extension.toml", {"output.images": False, "output.probes": []},
-             {"without": {}, "with": {"second_gradient.alpha": ALPHA}}),
+             {"without": {}, "with": {"second_gradient.alpha": ALPHA},
+              "micromorphic": {"second_gradient.alpha": ALPHA, "second_gradient.method": "micromorphic"}}),
     "hemisphere": ("hemisphere-glass.toml", {"output.images": False, "output.probes": []},
                    {"membrane": {"material.bending": 0.0}, "bending": {},
                     "with": {"second_gradient.alpha": ALPHA}}),
@@ -162,6 +183,19 @@ def copy_state(src, dst):
     dst.problem.u.x.scatter_forward()
 
 
+def match_theta(proc):
+    """theta = i12 of the current u, for a micromorphic second gradient (a state near its
+    solution, as after an increment)."""
+    from dolfinx import fem
+
+    from forming.invariants import Invariants
+
+    for t in proc.problem.terms:
+        if hasattr(t, "theta"):
+            i12 = Invariants.of(proc.problem.kin, proc.problem.u).i12
+            t.theta.interpolate(fem.Expression(i12, t.space.element.interpolation_points))
+
+
 def iteration_cost(proc, repeat):
     """Best times (s) of residual, Jacobian, LU numeric + solve at the current u."""
     s = proc.solver
@@ -196,7 +230,8 @@ def iteration_cost(proc, repeat):
     best["lu_first"] = symbolic
     best["iteration"] = best["residual"] + best["jacobian"] + best["lu"]
     best["nnz"] = s.A.getInfo()["nz_used"]
-    best["dofs"] = proc.problem.V.dofmap.index_map.size_global * proc.problem.V.dofmap.index_map_bs
+    best["dofs"] = sum(f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.index_map_bs
+                       for f, _ in proc.problem.unknowns)
     ksp.destroy()
     x.destroy()
     dx.destroy()
@@ -229,6 +264,7 @@ def run_case(case, repeat, quick, mesh_size=None):
         if p is not ref:
             p.problem.set_time(*tau)
             copy_state(ref, p)
+            match_theta(p)
     rows = {v: dict(iteration_cost(p, repeat), compile=compile_s[v]) for v, p in procs.items()}
     for p in procs.values():
         p.solver.destroy()

@@ -129,6 +129,8 @@ def second_gradient_terms(scene, kin, blank, u):
     model = models[0] if len(models) == 1 else models[0] + models[1]
     if not model.active:
         return []
+    if (scene["second_gradient"] or {}).get("method") == "micromorphic":
+        return [_micromorphic_term(scene, kin, blank, u, model)]
     from forming.second_gradient import SEEN_FACETS, facets_across_the_thickness, interior_facet_tags
 
     mesh = blank.mesh
@@ -147,12 +149,30 @@ def second_gradient_terms(scene, kin, blank, u):
 
     ds_terms = [(ds(blank.boundaries[name]), "mirror") for name in blank.mirrors
                 if seen(blank.boundaries[name])]
-    for entry in scene["boundary"]:
-        disp = entry.get("displacement")
-        if disp is not None and "free" not in disp and entry["where"] in blank.boundaries \
-                and seen(blank.boundaries[entry["where"]]):
-            ds_terms.append((ds(blank.boundaries[entry["where"]]), "clamped"))
+    ds_terms += [(ds(blank.boundaries[name]), "clamped") for name in _clamped_boundaries(scene, blank)
+                 if seen(blank.boundaries[name])]
     return [SecondGradientTerm(model, u, dS, tuple(ds_terms))]
+
+
+def _clamped_boundaries(scene, blank):
+    """Names of the boundaries whose every displacement component is prescribed: the
+    yarns held in jaws, where the second gradient prescribes the normal derivative."""
+    return [e["where"] for e in scene["boundary"] if e.get("displacement") is not None
+            and "free" not in e["displacement"] and e["where"] in blank.boundaries]
+
+
+def _micromorphic_term(scene, kin, blank, u, model):
+    """W_II by its micromorphic discretisation (forming.micromorphic): theta for i12,
+    fixed to the reference on the clamped boundaries."""
+    from forming.micromorphic import DEFAULT_PENALTY, MicromorphicTerm
+
+    c = model.coefficients
+    names = _clamped_boundaries(scene, blank)
+    facets = np.unique(np.concatenate([blank.facet_tags.find(blank.boundaries[n]) for n in names])) \
+        if names else np.zeros(0, dtype=np.int32)
+    penalty = scene["second_gradient"].get("penalty") or DEFAULT_PENALTY
+    return MicromorphicTerm(kin, u, (c["i12,1"], c["i12,2"]), float(penalty), facets.astype(np.int32),
+                            scene["blank"]["degree"])
 
 
 @dataclass
@@ -319,7 +339,17 @@ class Problem:
                  for e in [t.energy()] if e is not None]
         return sum(forms[1:], forms[0])
 
+    @property
+    def unknowns(self):
+        """[(Function, Dirichlet conditions)]: the displacement, then the fields that terms
+        add to it (the micromorphic second gradient's theta); one block each."""
+        out = [(self.u, self.bcs)]
+        for t in self.terms:
+            out += getattr(t, "unknowns", [])
+        return out
+
     def residual(self):
+        """The residual of the displacement (dPi/du plus the non-potential terms)."""
         v = ufl.TestFunction(self.V)
         F = ufl.derivative(self.total_energy(), self.u, v)
         for t in self.terms:
@@ -327,6 +357,12 @@ class Problem:
             if r is not None:
                 F = F + r
         return F
+
+    def residuals(self):
+        """One residual per unknown: [residual()] and dPi/d(field) for the extra fields."""
+        Pi = self.total_energy()
+        extra = [ufl.derivative(Pi, f, ufl.TestFunction(f.function_space)) for f, _ in self.unknowns[1:]]
+        return [self.residual()] + extra
 
     @property
     def is_potential(self) -> bool:

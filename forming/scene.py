@@ -32,7 +32,10 @@ TOP_KEYS = ("name", "blank", "material", "second_gradient", "tools", "contact", 
             "process", "solver", "output")
 BLANK_KEYS = ("kinematics", "size", "thickness", "z", "symmetry", "mesh_size", "cell", "layers",
               "degree", "yarn_angles", "mesh_file")
-SG_KEYS = ("alpha", "beta", "penalty")
+SG_KEYS = ("alpha", "beta", "penalty", "method")
+#: discretisations of W_II: the C0 interior penalty (forming.second_gradient) and the
+#: micromorphic field for i12 (forming.micromorphic, plane blanks)
+SG_METHODS = ("interior_penalty", "micromorphic")
 TOOL_KEYS = ("name", "shape", "radius", "center", "axis", "point", "normal", "hole_radius",
              "fillet", "motion", "force")
 CONTACT_KEYS = ("method", "stiffness", "friction", "tolerance", "max_updates", "regularization")
@@ -394,14 +397,24 @@ def _validate_second_gradient(ck, d, blank):
     ck.unknown_keys(t, SG_KEYS, p)
     alpha = ck.number_or_pair(t, "alpha", p)
     beta = ck.number_or_pair(t, "beta", p, t.get("alpha", _MISSING)) if "beta" in t else alpha
+    method = ck.choice(t, "method", p, SG_METHODS, "interior_penalty")
     deg = blank.get("degree")
+    if method == "micromorphic":
+        from forming.micromorphic import DEFAULT_PENALTY, KINDS
+
+        kind = blank.get("kinematics")
+        if kind is not None and kind not in KINDS:
+            ck.add(p + "method", method, f"'interior_penalty' for {kind} kinematics (the micromorphic "
+                   f"field is for {', '.join(KINDS)} blanks)")
+        pen = ck.positive(t, "penalty", p, DEFAULT_PENALTY)
+        return {"alpha": alpha, "beta": beta, "penalty": pen, "method": method}
     min_pen = 2.0 * max(deg or 2, 2) * (max(deg or 2, 2) - 1) / 4.0 + 0.5
     pen = ck.number(t, "penalty", p, 10.0, lo=min_pen,
                     what=f"a number >= {min_pen:g} (smaller interior penalties are not stable)")
     if deg == 1:
         ck.add("blank.degree", 1, "2 or more with [second_gradient] (its C0 interior penalty needs "
-               "second derivatives inside the cells)")
-    return {"alpha": alpha, "beta": beta, "penalty": pen}
+               "second derivatives inside the cells; or method = 'micromorphic' for plane blanks)")
+    return {"alpha": alpha, "beta": beta, "penalty": pen, "method": method}
 
 
 def _validate_tools(ck, d, blank):
@@ -613,6 +626,9 @@ def _validate_consistency(ck, s):
             and s["second_gradient"] is None):
         ck.add("blank.degree", 1, "2 or more with material.bending (the shell bending is a C0 interior "
                "penalty: it needs second derivatives inside the cells)")
+    if (s["second_gradient"] or {}).get("method") == "micromorphic" and s["solver"].get("linear") == "gamg":
+        ck.add("solver.linear", "gamg", "'mumps' or 'superlu_dist' with second_gradient.method = "
+               "'micromorphic' (GAMG's near-null space is the displacement's alone)")
     if s["material"].get("model") == "svk-orthotropic" and blank.get("yarn_angles"):
         a, b = blank["yarn_angles"]
         if abs(((b - a) % 180.0) - 90.0) > 1e-9:
@@ -686,9 +702,11 @@ class Scene:
 
     @property
     def needs_interior_facets(self) -> bool:
-        """Interior-facet integrals: the second gradient, or a fabric's shell bending."""
+        """Interior-facet integrals: the second gradient by interior penalty, or a fabric's
+        shell bending."""
         mat = self.data["material"]
-        return self.data["second_gradient"] is not None or bool(
+        sg = self.data["second_gradient"]
+        return (sg is not None and sg.get("method") != "micromorphic") or bool(
             self.kinematics == "shell" and mat.get("bending"))
 
     def with_overrides(self, overrides) -> "Scene":

@@ -68,8 +68,18 @@ class NonlinearSolver:
         self.timer = timer
         u = problem.u
         comm = u.function_space.mesh.comm
-        F = problem.residual()
-        J = ufl.derivative(F, u, ufl.TrialFunction(problem.V))
+        unknowns = problem.unknowns
+        #: one block per unknown (the displacement, then the fields some terms add, e.g. the
+        #: micromorphic theta) solved together as one monolithic system; else the
+        #: displacement alone
+        self.blocked = len(unknowns) > 1
+        self.fields = [f for f, _ in unknowns]
+        if self.blocked:
+            F = problem.residuals()
+            J = [[ufl.derivative(Fi, f, ufl.TrialFunction(f.function_space)) for f in self.fields] for Fi in F]
+        else:
+            F = problem.residual()
+            J = ufl.derivative(F, u, ufl.TrialFunction(problem.V))
         # "auto" is the residual norm: the energy as line-search objective (DESIGN section 5)
         # stalled near convergence here (round-off of the energy change), cutting the AL
         # flat punch into ~90 steps; "energy" remains available for potential problems
@@ -79,15 +89,22 @@ class NonlinearSolver:
             self.J = fem.form(J)
             self.energy = fem.form(problem.total_energy()) if use_energy else None
             self.strain_energy = fem.form(problem.strain_energy())
-        self.bcs = problem.bcs
-        self.A = fpetsc.create_matrix(self.J)
-        self.b = fpetsc.create_vector(problem.V)
-        self.x = fpetsc.create_vector(problem.V)
+            #: the displacement's residual alone (reactions)
+            self.F_u = self.F[0] if self.blocked else self.F
+        self.bcs = [bc for _, bcs in unknowns for bc in bcs] if self.blocked else problem.bcs
+        kind = "mpi" if self.blocked else None
+        spaces = [f.function_space for f in self.fields]
+        self.A = fpetsc.create_matrix(self.J, kind=kind)
+        self.b = fpetsc.create_vector(spaces if self.blocked else problem.V, kind=kind)
+        self.x = fpetsc.create_vector(spaces if self.blocked else problem.V, kind=kind)
         self._reaction_vector = fpetsc.create_vector(problem.V)
         self.snes = PETSc.SNES().create(comm)
         self.snes.setOptionsPrefix(prefix)
-        self._res_ctx = {"u": u, "residual": self.F, "jacobian": self.J, "bcs": self.bcs}
-        self._jac_ctx = {"u": u, "jacobian": self.J, "preconditioner": None, "bcs": self.bcs}
+        u_ctx = self.fields if self.blocked else u
+        self._res_ctx = {"u": u_ctx, "residual": self.F, "jacobian": self.J, "bcs": self.bcs}
+        if self.blocked:
+            self._res_ctx["_blocks"] = self.b.getAttr("_blocks")     # the layout of the blocks in b
+        self._jac_ctx = {"u": u_ctx, "jacobian": self.J, "preconditioner": None, "bcs": self.bcs}
         self.snes.setFunction(self._residual, self.b)
         self.snes.setJacobian(self._jacobian, self.A, None)
         if self.energy is not None:
@@ -113,6 +130,8 @@ class NonlinearSolver:
             self.near_null_space, self._null_arrays = rigid_body_modes(problem.V)
             self.A.setNearNullSpace(self.near_null_space)
         if any(getattr(t, "controlled", False) for t in problem.terms):
+            if self.blocked:       # scene.py allows extra fields on plane blanks only, which have no tools
+                raise NotImplementedError("force-controlled tools with extra unknown fields")
             from forming.contact import BorderedSystem
 
             BorderedSystem.attach(self)   # force control: Newton on [u, tool positions]; rebinds solve
@@ -152,23 +171,27 @@ class NonlinearSolver:
 
     def _objective(self, snes, x):
         t0 = time.perf_counter()
-        x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        u = self.problem.u
-        with x.localForm() as xl:
-            u.x.array[:] = xl.array_r
+        self._store(x)
         val = self.problem.V.mesh.comm.allreduce(fem.assemble_scalar(self.energy), op=MPI.SUM)
         self.assembly_seconds += time.perf_counter() - t0
         return val
 
     def solve(self):
-        """Newton from the current u; returns (converged, iterations, residual norm, reason)."""
-        return self.run_snes(self.x, self._load, self._store, lambda: (self.problem.u.x.array,))
+        """Newton from the current unknowns; returns (converged, iterations, residual norm, reason)."""
+        return self.run_snes(self.x, self._load, self._store, lambda: [f.x.array for f in self.fields])
 
     def _load(self, x):
+        if self.blocked:
+            fpetsc.assign(self.fields, x)
+            return
         with x.localForm() as xl:
             xl.array[:] = self.problem.u.x.array
 
     def _store(self, x):
+        if self.blocked:
+            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            fpetsc.assign(x, self.fields)
+            return
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         with x.localForm() as xl:
             self.problem.u.x.array[:] = xl.array_r
@@ -207,7 +230,7 @@ class NonlinearSolver:
         r = self._reaction_vector
         with r.localForm() as rl:
             rl.set(0.0)
-        fpetsc.assemble_vector(r, self.F)
+        fpetsc.assemble_vector(r, self.F_u)
         r.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         return r
 
@@ -280,7 +303,12 @@ class Process:
             self.problem.tools = self._tools
         with self.timer("setup"):
             self.solver = NonlinearSolver(self.problem, scene["solver"], self.timer)
-        self.u_old = fem.Function(self.problem.V)      # converged state before the last step
+        #: the unknowns (the displacement first) and their converged state before the last step
+        self.unknowns = [f for f, _ in self.problem.unknowns]
+        self.old = [fem.Function(f.function_space) for f in self.unknowns]
+        for f, o in zip(self.unknowns, self.old):
+            o.x.array[:] = f.x.array
+        self.u_old = self.old[0]
         self.predictor = None
         with self.timer("setup"):
             self._setup_measurements()
@@ -440,7 +468,8 @@ class Process:
         the tool's surface."""
         p = self.problem
         if last_dtau:
-            p.u.x.array[:] += (dtau / last_dtau) * (p.u.x.array - self.u_old.x.array)
+            for f, o in zip(self.unknowns, self.old):
+                f.x.array[:] += (dtau / last_dtau) * (f.x.array - o.x.array)
         else:
             w = self._harmonic_predictor()
             if w is not None:
@@ -516,12 +545,13 @@ class Process:
         steps_this_call = 0
         in_a_row = 0
         last_rnorm = 0.0
-        save = fem.Function(p.V)
+        save = [fem.Function(f.function_space) for f in self.unknowns]
         while tau < 1.0 - 1e-12:
             dtau = min(dtau, 1.0 - tau)
             if 1.0 - (tau + dtau) < 0.25 * dtau:
                 dtau = 1.0 - tau
-            save.x.array[:] = p.u.x.array
+            for f, sf in zip(self.unknowns, save):
+                sf.x.array[:] = f.x.array
             p.set_time(tau + dtau, dtau)
             with self.timer("predictor"):
                 self.predict(tau, dtau, last_dtau)
@@ -534,8 +564,8 @@ class Process:
                 total_its += its_al
                 its += its_al
             if not ok:                                 # restore, then cut back or stop
-                p.u.x.array[:] = save.x.array
-                p.u.x.scatter_forward()
+                for f, sf in zip(self.unknowns, save):
+                    f.x.array[:] = sf.x.array
                 cutbacks += 1
                 in_a_row += 1
                 if newton_failed and not self.quiet:
@@ -552,7 +582,8 @@ class Process:
             in_a_row = 0
             if s["process"].get("stabilization"):
                 self.dissipated += self.solver.energy_value(self._dissipation_form())
-            self.u_old.x.array[:] = save.x.array
+            for o, sf in zip(self.old, save):
+                o.x.array[:] = sf.x.array
             p.u_prev.x.array[:] = p.u.x.array
             for t in p.terms:
                 t.accept_increment()
@@ -630,6 +661,7 @@ class Process:
     def _state_functions(self):
         p = self.problem
         funcs = {"u": p.u, "u_prev": p.u_prev, "u_old": self.u_old}
+        funcs.update({f"{f.name}_old": o for f, o in zip(self.unknowns[1:], self.old[1:])})
         for t in p.terms:
             for name, f in getattr(t, "state_functions", lambda: {})().items():
                 funcs[f"{t.name}.{name}"] = f
@@ -660,7 +692,9 @@ class Process:
         return {"name": self.scene.name, "scene": self.scene.data,
                 "versions": {"forming": forming_version, "dolfinx": dolfinx.__version__,
                              "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version()},
-                "ranks": self.comm.size, "dofs": p.V.dofmap.index_map.size_global * p.V.dofmap.index_map_bs,
+                "ranks": self.comm.size,
+                "dofs": sum(f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.index_map_bs
+                            for f in self.unknowns),
                 "cells": self.blank.num_cells, "steps": steps, "cutbacks": cutbacks,
                 "newton_iterations": its, "converged": converged,
                 "failure": None if failure is None else {"step": failure[0], "stroke_mm": self.stroke(failure[1]),

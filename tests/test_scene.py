@@ -88,8 +88,9 @@ def solid():
 SVK_SOLID = {"model": "svk-orthotropic", "E1": 1000.0, "E2": 500.0, "E3": 300.0, "nu12": 0.3,
              "nu13": 0.2, "nu23": 0.2, "G12": 100.0, "G13": 80.0, "G23": 60.0}
 BASES = {"strip": strip, "press": press, "plane": plane, "solid": solid}
-#: bases for the cases: the valid ones, and a plane blank with a [contact] section
-CASE_BASES = dict(BASES, **{"plane+contact": lambda: dict(plane(), contact={})})
+#: bases for the cases: the valid ones, a plane blank with a [contact] section, one with GAMG
+CASE_BASES = dict(BASES, **{"plane+contact": lambda: dict(plane(), contact={}),
+                            "plane+gamg": lambda: dict(plane(), solver={"linear": "gamg"})})
 
 
 def edit(scene, key, value):
@@ -273,6 +274,17 @@ BAD = {
     "penalty-too-small": ("press", "second_gradient.penalty", 0.1, "second_gradient.penalty",
                           ["not stable"]),
     "alpha-negative": ("press", "second_gradient.alpha", -1.0, "second_gradient.alpha", [">= 0"]),
+    "second-gradient-method-unknown": ("press", "second_gradient.method", "c1", "second_gradient.method",
+                                       ["'interior_penalty'", "'micromorphic'"]),
+    "micromorphic-on-shell": ("press", "second_gradient.method", "micromorphic", "second_gradient.method",
+                              ["'interior_penalty' for shell", "plane"]),
+    "micromorphic-on-solid": ("solid", "second_gradient", {"alpha": 1.0, "method": "micromorphic"},
+                              "second_gradient.method", ["'interior_penalty' for solid"]),
+    "micromorphic-penalty-zero": ("plane", "second_gradient", {"alpha": 1.0, "method": "micromorphic",
+                                                               "penalty": 0.0},
+                                  "second_gradient.penalty", ["positive"]),
+    "micromorphic-with-gamg": ("plane+gamg", "second_gradient", {"alpha": 1.0, "method": "micromorphic"},
+                               "solver.linear", ["'mumps' or 'superlu_dist'"]),
     # material-specific checks
     "curve-not-from-zero": ("press", "material.tension", {"strain": [0.01, 0.02], "stress": [1.0, 2.0]},
                             "material.tension", ["starting at strain = 0, stress = 0"]),
@@ -496,7 +508,8 @@ def test_set_nested_keys_and_tools_by_name():
 
 def test_set_creates_an_absent_section():
     s = Scene.from_dict(strip(), overrides=["second_gradient.alpha=0"])
-    assert s["second_gradient"] == {"alpha": [0.0, 0.0], "beta": [0.0, 0.0], "penalty": 10.0}
+    assert s["second_gradient"] == {"alpha": [0.0, 0.0], "beta": [0.0, 0.0], "penalty": 10.0,
+                                    "method": "interior_penalty"}
     assert Scene.from_dict(strip())["second_gradient"] is None
 
 
@@ -561,7 +574,8 @@ def test_default_steps_and_directory_and_name():
 
 def test_defaults_of_sections_that_are_present():
     s = Scene.from_dict(press())
-    assert s["second_gradient"] == {"alpha": [0.5, 0.5], "beta": [0.5, 0.5], "penalty": 10.0}
+    assert s["second_gradient"] == {"alpha": [0.5, 0.5], "beta": [0.5, 0.5], "penalty": 10.0,
+                                    "method": "interior_penalty"}
     c = s["contact"]
     assert (c["method"], c["stiffness"], c["friction"], c["max_updates"]) == ("penalty", 1000.0, 0.2, 20)
     assert s["tools"][0]["axis"] == [0.0, 0.0, -1.0]

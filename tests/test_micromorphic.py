@@ -1,0 +1,114 @@
+"""The micromorphic discretisation of W_II (forming.micromorphic, plane blanks).
+
+Checked against what is independent of it: a homogeneous shear, where the exact W_II is
+zero and theta = i12 holds exactly; the C0 interior penalty, another discretisation of the
+same energy, towards which it converges with the mesh; the compiled forms (no interior
+facets, no ghosting); restart and 2 ranks against the uninterrupted serial run.
+"""
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+
+from conftest import ROOT, assert_histories_equal, read_history, run_mpi
+
+import forming
+from forming.invariants import Invariants, shear_angle_deg
+from forming.solver import Process
+
+MICROMORPHIC = {"second_gradient.alpha": 1.6, "second_gradient.method": "micromorphic"}
+
+
+def test_homogeneous_shear_is_left_as_it_is(tmp_path):
+    """The picture frame imposes a homogeneous shear: i12 is uniform, so theta = i12 makes
+    both micromorphic terms vanish and the frame force is the first-gradient one. 1e-8:
+    both runs stop at the Newton tolerance (rtol 1e-10 of forces of ~1 N)."""
+    base = {"output.images": False, "process.steps": 5}
+    ref = forming.run(forming.Scene.load(ROOT / "demos" / "picture-frame.toml", overrides=base),
+                      out=tmp_path / "ref")
+    r = forming.run(forming.Scene.load(ROOT / "demos" / "picture-frame.toml", overrides={**base, **MICROMORPHIC}),
+                    out=tmp_path / "mm")
+    assert ref.converged and r.converged
+    f_ref = np.array(ref.history["perimeter_reaction_N"])
+    f = np.array(r.history["perimeter_reaction_N"])
+    assert np.abs(f - f_ref).max() <= 1e-8 * np.abs(f_ref).max()
+    term = next(t for t in r.problem.terms if t.name == "second_gradient")
+    i12 = Invariants.of(r.problem.kin, r.problem.u).i12
+    mismatch = fem.assemble_scalar(fem.form((term.theta - i12) ** 2 * ufl.dx))
+    scale = fem.assemble_scalar(fem.form(i12 ** 2 * ufl.dx))
+    assert mismatch <= 1e-16 * scale            # theta = i12 to 1e-8 (relative, L2)
+
+
+def _bias(tmp_path, h, method):
+    over = {"blank.mesh_size": h, "second_gradient.alpha": 1.6, "output.images": False,
+            "process.steps": 8, "output.probes": []}
+    if method:
+        over["second_gradient.method"] = method
+    r = forming.run(forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over),
+                    out=tmp_path / f"{method}-{h}")
+    assert r.converged
+    return r
+
+
+def test_bias_extension_converges_to_the_interior_penalty(tmp_path):
+    """Both discretise W_II; the micromorphic one with a length sqrt(alpha/k) = h/sqrt(eta)
+    of its own, so the two shear fields approach each other as the mesh is refined.
+    Measured: 0.71 % (h = 5 mm) and 0.40 % (2.5 mm) in L2, reactions 0.42 % and 0.25 %
+    apart. Asserted: the difference falls by at least 1.5x when h halves (a rate above
+    0.58; measured 0.85), and is below 0.6 % on 2.5 mm. A fixed k (no convergence) or a
+    wrong i12 would fail both."""
+    diffs = []
+    for h in (5.0, 2.5):
+        ip, mm = _bias(tmp_path, h, None), _bias(tmp_path, h, "micromorphic")
+        p = ip.problem
+        u_mm = fem.Function(p.V)
+        u_mm.x.array[:] = mm.problem.u.x.array           # the same mesh and space
+        g_ip = p.shear_angle_deg()
+        g_mm = shear_angle_deg(Invariants.of(p.kin, u_mm))
+        d = fem.assemble_scalar(fem.form((g_ip - g_mm) ** 2 * ufl.dx))
+        n = fem.assemble_scalar(fem.form(g_ip ** 2 * ufl.dx))
+        diffs.append(np.sqrt(d / n))
+        f_ip, f_mm = ip.history["x_max_reaction_N"][-1], mm.history["x_max_reaction_N"][-1]
+        assert abs(f_mm / f_ip - 1.0) < 0.006
+    assert diffs[1] < diffs[0] / 1.5, diffs
+    assert diffs[1] < 0.006, diffs
+
+
+def test_no_interior_facets_and_no_ghosts(tmp_path):
+    scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml",
+                               overrides={**MICROMORPHIC, "blank.mesh_size": 10.0})
+    p = Process(scene, out=tmp_path)
+    s = p.solver
+    forms = list(s.F) + [a for row in s.J for a in row if a is not None]
+    types = {str(t) for a in forms for t in a.integral_types}
+    assert not any("interior" in t for t in types), types
+    assert not p.blank.ghosted
+    assert s.blocked and len(p.problem.unknowns) == 2
+
+
+def test_restart_continues_identically(tmp_path):
+    """theta is part of the checkpoint: a run stopped after 3 of 6 steps and restarted
+    gives the uninterrupted history to 1e-10 (the restart criterion of the process)."""
+    scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides={
+        **MICROMORPHIC, "blank.mesh_size": 10.0, "process.steps": 6, "output.images": False})
+    full = forming.run(scene, out=tmp_path / "full")
+    part = forming.run(scene, out=tmp_path / "part", stop_after=3)
+    assert full.converged and part.summary["stopped_for_restart"]
+    again = forming.run(scene, out=tmp_path / "part", restart=tmp_path / "part")
+    assert again.converged
+    assert_histories_equal(read_history(tmp_path / "full" / "history.csv"),
+                           read_history(tmp_path / "part" / "history.csv"), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.mpi
+def test_two_ranks_match_serial(tmp_path):
+    sets = ["output.images=false", "blank.mesh_size=5", "process.steps=5", "second_gradient.alpha=1.6",
+            "second_gradient.method=micromorphic"]
+    path = ROOT / "demos" / "bias-extension.toml"
+    serial = forming.run(forming.Scene.load(path, overrides=sets), out=tmp_path / "serial")
+    assert serial.converged
+    run_mpi(["run", path, "--out", tmp_path / "mpi", "--quiet", *sum((["--set", s] for s in sets), [])])
+    # the lab tests' criterion, 1e-8 of each column's scale
+    assert_histories_equal(read_history(tmp_path / "serial" / "history.csv"),
+                           read_history(tmp_path / "mpi" / "history.csv"), rtol=1e-8)
