@@ -20,6 +20,10 @@ first-gradient one, against 6.5-7.5x for the C0 interior penalty, whose LU alone
 above 3x (benchmarks/second_gradient_micromorphic.py, benchmarks/second_gradient_cost.py);
 the transition-layer widths agree with the interior penalty's within 1% on 1.25 mm.
 
+Newton solves for [u, theta] together (forming.solver.NonlinearSolver's block mode) and
+judges convergence by the norm of the whole residual: its theta rows are energies per
+unit theta (N.mm), its u rows forces (N); on the bias extension they are of one size.
+
 Boundary conditions: theta = i12 of the reference (cos of the initial yarn angle) on the
 clamped boundaries, where the interior penalty prescribes grad u . n = 0 (F = I: the
 yarns keep their direction in the jaws); natural on the mirror planes (i12 is even
@@ -34,6 +38,8 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
+from forming.problem import TermBase
+
 #: default dimensionless penalty eta of k = eta a / h^2 (10 left the layers 5-15 % narrow
 #: on 1.25-2.5 mm meshes of the bias extension, 100 within 1 % of the interior penalty)
 DEFAULT_PENALTY = 100.0
@@ -44,7 +50,7 @@ KINDS = ("plane",)
 
 
 @dataclass
-class MicromorphicTerm:
+class MicromorphicTerm(TermBase):
     """The micromorphic W_II of the plane kinematics ``kin`` on the displacement ``u``:
     its field ``theta`` (an extra unknown of the problem), its energy and the Dirichlet
     conditions of theta on ``clamped_facets`` (local facet indices)."""
@@ -92,15 +98,6 @@ class MicromorphicTerm:
         # leaves the mode (3 xi^2 - 1)(3 eta^2 - 1) of each cell to the penalty alone)
         dx = ufl.Measure("dx", domain=kin.mesh, metadata={"quadrature_degree": 2 * self.degree})
         return (0.5 * (self._k_scale / area) * (self.theta - i12) ** 2 + bending) * dx
-
-    def residual(self, v):
-        return None
-
-    def begin_increment(self, tau, dtau):
-        pass
-
-    def accept_increment(self):
-        pass
 
     def state_functions(self):
         return {"theta": self.theta}

@@ -155,10 +155,16 @@ def second_gradient_terms(scene, kin, blank, u):
 
 
 def _clamped_boundaries(scene, blank):
-    """Names of the boundaries whose every displacement component is prescribed: the
-    yarns held in jaws, where the second gradient prescribes the normal derivative."""
-    return [e["where"] for e in scene["boundary"] if e.get("displacement") is not None
-            and "free" not in e["displacement"] and e["where"] in blank.boundaries]
+    """Names of the tagged boundaries whose every displacement component is prescribed
+    (``perimeter`` as its four sides): the yarns held in jaws, where the second gradient
+    prescribes the normal derivative."""
+    names = []
+    for e in scene["boundary"]:
+        if e.get("displacement") is None or "free" in e["displacement"]:
+            continue
+        sides = ("x_min", "x_max", "y_min", "y_max") if e["where"] == "perimeter" else (e["where"],)
+        names += [n for n in sides if n in blank.boundaries and n not in names]
+    return names
 
 
 def _micromorphic_term(scene, kin, blank, u, model):

@@ -706,8 +706,9 @@ class Scene:
         shell bending."""
         mat = self.data["material"]
         sg = self.data["second_gradient"]
-        return (sg is not None and sg.get("method") != "micromorphic") or bool(
-            self.kinematics == "shell" and mat.get("bending"))
+        coefficients = [] if sg is None else list(sg["alpha"]) + ([] if self.kinematics == "plane" else list(sg["beta"]))
+        by_facets = sg is not None and sg.get("method") != "micromorphic" and any(c > 0 for c in coefficients)
+        return by_facets or bool(self.kinematics == "shell" and mat.get("bending"))
 
     def with_overrides(self, overrides) -> "Scene":
         base = self.source.parent if self.source else Path(".")

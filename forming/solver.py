@@ -692,9 +692,10 @@ class Process:
         return {"name": self.scene.name, "scene": self.scene.data,
                 "versions": {"forming": forming_version, "dolfinx": dolfinx.__version__,
                              "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "python": platform.python_version()},
-                "ranks": self.comm.size,
-                "dofs": sum(f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.index_map_bs
-                            for f in self.unknowns),
+                "ranks": self.comm.size, "dofs": p.V.dofmap.index_map.size_global * p.V.dofmap.index_map_bs,
+                # the displacement's and the extra fields' (a micromorphic theta)
+                "dofs_total": sum(f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.index_map_bs
+                                  for f in self.unknowns),
                 "cells": self.blank.num_cells, "steps": steps, "cutbacks": cutbacks,
                 "newton_iterations": its, "converged": converged,
                 "failure": None if failure is None else {"step": failure[0], "stroke_mm": self.stroke(failure[1]),

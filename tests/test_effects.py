@@ -43,6 +43,7 @@ def test_alpha_zero_builds_no_second_gradient_term(tmp_path):
     p = Process(scene, out=tmp_path)
     assert not any("interior" in str(t) for t in compiled_integral_types(p))
     assert [t.name for t in p.problem.terms] == ["material"]
+    assert not p.blank.ghosted                           # nothing needs the facets' neighbours
 
 
 def test_without_friction_no_slip_term_and_without_stabilization_none(tmp_path):

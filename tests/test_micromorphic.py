@@ -15,16 +15,19 @@ from conftest import ROOT, assert_histories_equal, read_history, run_mpi
 
 import forming
 from forming.invariants import Invariants, shear_angle_deg
+from forming.results import load_checkpoint
 from forming.solver import Process
 
 MICROMORPHIC = {"second_gradient.alpha": 1.6, "second_gradient.method": "micromorphic"}
 
 
-def test_homogeneous_shear_is_left_as_it_is(tmp_path):
+@pytest.mark.parametrize("cell,degree", [("quadrilateral", 2), ("triangle", 2), ("quadrilateral", 1)])
+def test_homogeneous_shear_is_left_as_it_is(tmp_path, cell, degree):
     """The picture frame imposes a homogeneous shear: i12 is uniform, so theta = i12 makes
     both micromorphic terms vanish and the frame force is the first-gradient one. 1e-8:
-    both runs stop at the Newton tolerance (rtol 1e-10 of forces of ~1 N)."""
-    base = {"output.images": False, "process.steps": 5}
+    both runs stop at the Newton tolerance (rtol 1e-10 of forces of ~1 N). Degree 1 is
+    allowed with this method (no second derivatives of u), not with the interior penalty."""
+    base = {"output.images": False, "process.steps": 5, "blank.cell": cell, "blank.degree": degree}
     ref = forming.run(forming.Scene.load(ROOT / "demos" / "picture-frame.toml", overrides=base),
                       out=tmp_path / "ref")
     r = forming.run(forming.Scene.load(ROOT / "demos" / "picture-frame.toml", overrides={**base, **MICROMORPHIC}),
@@ -71,8 +74,35 @@ def test_bias_extension_converges_to_the_interior_penalty(tmp_path):
         diffs.append(np.sqrt(d / n))
         f_ip, f_mm = ip.history["x_max_reaction_N"][-1], mm.history["x_max_reaction_N"][-1]
         assert abs(f_mm / f_ip - 1.0) < 0.006
+        # the jaws hold the yarns' directions: theta = i12 of the reference (D1 . D2, 0 up to
+        # round-off at +-45 deg), exactly
+        term = next(t for t in mm.problem.terms if t.name == "second_gradient")
+        clamped = term.bcs[0].dof_indices()[0]
+        assert abs(term.reference) < 1e-15
+        assert clamped.size > 0 and np.all(term.theta.x.array[clamped] == term.reference)
     assert diffs[1] < diffs[0] / 1.5, diffs
     assert diffs[1] < 0.006, diffs
+
+
+def test_quarter_blank_is_the_full_one(tmp_path):
+    """theta is left free on the mirror planes: i12 is even across them, so its natural
+    condition is their symmetry. The full specimen (x_min clamped, x_max pulled by d)
+    against the quarter (x_max pulled by d/2): the full blank's structured mesh is the
+    quarter's mirrored, so the reaction and the shear at the probes agree to the Newton
+    tolerance (1e-8 asserted, 1e-12 measured; the interior penalty, whose mirror terms are
+    weak, differs by 2e-5 here)."""
+    over = {**MICROMORPHIC, "blank.mesh_size": 5.0, "process.steps": 8, "output.images": False,
+            "output.probes": [[0.0, 0.0], [50.0, 0.0]]}
+    quarter = forming.run(forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over),
+                          out=tmp_path / "quarter")
+    full = forming.run(forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides={
+        **over, "blank.symmetry": "full",
+        "boundary": [{"where": "x_min", "displacement": [-12.5, 0.0, 0.0]},
+                     {"where": "x_max", "displacement": [12.5, 0.0, 0.0]}]}), out=tmp_path / "full")
+    assert quarter.converged and full.converged
+    for col in ("x_max_reaction_N", "probe0_shear_deg", "probe1_shear_deg"):
+        q, f = quarter.history[col][-1], full.history[col][-1]
+        assert abs(q - f) <= 1e-8 * abs(q), (col, q, f)
 
 
 def test_no_interior_facets_and_no_ghosts(tmp_path):
@@ -93,8 +123,16 @@ def test_restart_continues_identically(tmp_path):
     scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides={
         **MICROMORPHIC, "blank.mesh_size": 10.0, "process.steps": 6, "output.images": False})
     full = forming.run(scene, out=tmp_path / "full")
-    part = forming.run(scene, out=tmp_path / "part", stop_after=3)
+    run = Process(scene, out=tmp_path / "part")
+    part = run.run(stop_after=3)
     assert full.converged and part.summary["stopped_for_restart"]
+    # the checkpoint holds theta and its previous state exactly (the history alone would not
+    # show a lost theta: rtol 1e-12 makes the converged state independent of the start)
+    stopped = Process(scene, out=tmp_path / "probe")
+    load_checkpoint(tmp_path / "part" / "checkpoint", stopped._state_functions())
+    assert len(stopped.unknowns) == 2
+    for f_loaded, f_run in zip(stopped.unknowns + stopped.old, run.unknowns + run.old):
+        assert np.array_equal(f_loaded.x.array, f_run.x.array), f_loaded.name
     again = forming.run(scene, out=tmp_path / "part", restart=tmp_path / "part")
     assert again.converged
     assert_histories_equal(read_history(tmp_path / "full" / "history.csv"),
