@@ -77,16 +77,19 @@ Measured on 2026-12-13 (K_el/K_sh = 1e6, 4 steps, central shear 30 deg ideal):
   against h 0.82, 1.09 between the two coarse meshes: towards h = 1.25 the channelling
   width w0 ~ 0.1-0.3 mm of the first-gradient model takes over).
 
-Two decades (2026-12-13, the current code with its hourglass control; table and command in
-benchmarks/reports/bias-layer-width-2decades.md): h = 1 mm, alpha = 0.064 to 6.4, fitted
-exponent 0.440 (0.432 on 1.25 mm); width change 1.25 -> 1 mm: 3.9 % (alpha 0.064, layer
-0.6 h), 1.6 % (0.16), 0.47 % (0.4), 0.04 % (1.6), 0.00 % (6.4); alpha = 0: 0.427 and
-0.362 mm (0.34 h, 0.36 h).
+Two decades (2026-12-13, the current code with its hourglass control; tables and commands
+in benchmarks/reports/bias-layer-width-2decades.md): alpha = 0.064 to 6.4 on h = 1.25, 1,
+0.8 and 0.64 mm, fitted exponent 0.448 on the finest mesh (0.446, 0.440, 0.432); width
+change 0.8 -> 0.64 mm: 1.59 % (alpha 0.064), 0.47 % (0.16), 0.11 % (0.4), 0.02 % (1.6),
+0.00 % (6.4) (1.25 -> 1 mm: 3.9, 1.6, 0.47, 0.04, 0.00 %); alpha = 0: 0.427, 0.362,
+0.320, 0.272 mm. With ``--method micromorphic`` (forming.micromorphic) on 1 and 0.8 mm:
+exponent 0.449, width change 1.56, 0.48, 0.11, 0.00, 0.00 %.
 
 Run (about 15 minutes on 1 core):
 
     python benchmarks/bias_layer_width.py [--out DIR] [--only h:alpha,...] [--K-el 1e5]
                                           [--scale 1] [--steps 4] [--from-csv CSV]
+                                          [--method interior_penalty|micromorphic]
 
 (default: the pairs of the table). Writes layer_width.csv, layer_width.md and
 layer_width.png in DIR.

@@ -95,22 +95,39 @@ compiling the hemisphere's forms).
 The way out, for plane blanks: ``second_gradient.method = "micromorphic"``
 (forming.micromorphic; the study behind it: benchmarks/second_gradient_micromorphic.py),
 a field theta for i12 with cell integrals only, so that the matrix keeps the
-first-gradient pattern with one more dof per node. The bias extension's third variant,
-``--only bias --warm --repeat 5``, 2026-12-13, one run on a shared machine (two other
-jobs running):
+first-gradient pattern with one more dof per node. The whole benchmark with it,
+``--warm --repeat 3``, 2026-12-13, one run on a shared machine (one other job running);
+the last column is the ratio to the demo scene as it is without ``[second_gradient]``
+(for the glass hemisphere: with its fabric's bending, whose interior facets it has):
 
-| case | variant | dofs | nnz | residual | Jacobian | LU + solve | iteration | ratio | assembly ratio | LU ratio | LU / iteration without |
-|---|---|---|---|---|---|---|---|---|---|---|---|
-| bias | without | 6642 | 206724 | 1.7 | 7.2 | 14.8 | 23.8 | 1.00 | 1.00 | 1.00 | 0.62 |
-| bias | with | 6642 | 602820 | 8.8 | 70.4 | 76.7 | 156.0 | 6.56 | 8.89 | 5.17 | 3.23 |
-| bias | micromorphic | 9963 | 465129 | 2.9 | 14.4 | 41.1 | 58.4 | 2.46 | 1.93 | 2.77 | 1.73 |
+| case | variant | dofs | nnz | residual | Jacobian | LU + solve | iteration | ratio | assembly ratio | LU ratio | LU / iteration without | ratio to the scene without [second_gradient] |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|
+| bias | without | 6642 | 206724 | 1.6 | 7.0 | 13.3 | 22.0 | 1.00 | 1.00 | 1.00 | 0.61 | 1.00 |
+| bias | with | 6642 | 602820 | 8.7 | 69.8 | 75.3 | 153.8 | 6.99 | 9.06 | 5.65 | 3.42 | 6.99 |
+| bias | micromorphic | 9963 | 465129 | 3.0 | 14.1 | 40.4 | 57.5 | 2.61 | 1.97 | 3.03 | 1.84 | 2.61 |
+| hemisphere | membrane | 19683 | 927369 | 23.8 | 198.8 | 111.8 | 334.4 | 1.00 | 1.00 | 1.00 | 0.33 | 0.31 |
+| hemisphere | bending | 19683 | 2730105 | 41.5 | 493.7 | 554.9 | 1090.1 | 3.26 | 2.40 | 4.96 | 1.66 | 1.00 |
+| hemisphere | with | 19683 | 2730105 | 47.3 | 534.2 | 556.5 | 1138.0 | 3.40 | 2.61 | 4.98 | 1.66 | 1.04 |
+| interlock | without | 6615 | 1003833 | 25.9 | 146.9 | 91.8 | 264.5 | 1.00 | 1.00 | 1.00 | 0.35 | 1.00 |
+| interlock | with | 6615 | 2788425 | 314.8 | 1732.4 | 406.0 | 2453.2 | 9.27 | 11.85 | 4.42 | 1.53 | 9.27 |
 
-The micromorphic iteration is 2.46x one without the second gradient (2.1-2.6x in the
-prototype's runs on 2.5 and 1.25 mm), the interior penalty's 6.56x. On the glass
-hemisphere the scene without ``[second_gradient]`` already has the interior facets of
-its fabric's bending, and adding the second gradient costs 1.06x (the table above); the
-interlock (solid, interior penalty: the micromorphic field is for plane blanks) stays at
-9.1x.
+Compile times (fresh forms): hemisphere ``with`` 59.8 s, interlock ``with`` 149.7 s, the
+micromorphic bias 0.1 s here (cached; its forms are cell integrals of the size of the
+first-gradient ones; in a fresh cache, ``--only bias``: 2.3 s, against 1.7 s without the
+second gradient and 16.1 s for the interior penalty). On a quiet machine just after,
+``--only bias --warm --repeat 10``, one run each:
+
+| mesh | dofs without / micromorphic | interior penalty | micromorphic |
+|---|---|---|---|
+| 2.5 mm (the demo's) | 6642 / 9963 | 6.72x | 2.45x |
+| 1.25 mm (``--mesh-size 1.25``) | 26082 / 39123 | 6.89x | 2.26x |
+
+(the prototype's runs: 2.1-2.6x). Ratios move by ~10 % between runs under load, with
+the first-gradient LU: a run with a busy machine measured 3.67x and 1.34x, its
+``without`` twice as slow as in every other run. The micromorphic
+field is for plane blanks: the interlock (solid, interior penalty) stays at 9.3x, and a
+field for solids (i13, i23 and the faces across the thickness, with the force-controlled
+holder's bordered system over [u, theta]) is the next step.
 """
 
 from __future__ import annotations
@@ -278,16 +295,19 @@ def _tau(proc):
 
 def table(results):
     head = (f"| case | variant | dofs | nnz | compile (s) | residual (ms) | Jacobian (ms) | LU + solve (ms) | "
-            f"iteration (ms) | ratio | assembly ratio | LU ratio | LU / iteration without |")
-    lines = [head, "|" + "---|" * 13]
+            f"iteration (ms) | ratio | assembly ratio | LU ratio | LU / iteration without | "
+            f"ratio to the scene without [second_gradient] |")
+    lines = [head, "|" + "---|" * 14]
     for case, rows in results.items():
         base = rows["without"] if "without" in rows else rows["membrane"]
+        scene = rows["without"] if "without" in rows else rows["bending"]    # the demo as it is
         for v, r in rows.items():
             asm = (r["residual"] + r["jacobian"]) / (base["residual"] + base["jacobian"])
             lines.append(f"| {case} | {v} | {r['dofs']} | {int(r['nnz'])} | {r['compile']:.1f} | "
                          f"{1e3 * r['residual']:.1f} | {1e3 * r['jacobian']:.1f} | {1e3 * r['lu']:.1f} | "
                          f"{1e3 * r['iteration']:.1f} | {r['iteration'] / base['iteration']:.2f} | {asm:.2f} | "
-                         f"{r['lu'] / base['lu']:.2f} | {r['lu'] / base['iteration']:.2f} |")
+                         f"{r['lu'] / base['lu']:.2f} | {r['lu'] / base['iteration']:.2f} | "
+                         f"{r['iteration'] / scene['iteration']:.2f} |")
     return "\n".join(lines)
 
 
