@@ -211,7 +211,7 @@ def main(argv=None):
     ap.add_argument("--alphas", default="0,0.4,1.6,6.4")
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--only", default=DEFAULT_PAIRS, help="'h:alpha,...' pairs ('' for every mesh x alpha)")
-    ap.add_argument("--from-csv", default=None, help="rewrite the table of a layer_width.csv (no runs)")
+    ap.add_argument("--from-csv", default=None, help="rewrite the table and the width plot of a layer_width.csv (no runs)")
     ap.add_argument("--K-el", type=float, default=K_EL, help="yarn stiffness K_el, MPa")
     ap.add_argument("--scale", type=float, default=1.0, help="specimen size over the demo's (200 x 100 mm)")
     ap.add_argument("--method", default="interior_penalty", choices=("interior_penalty", "micromorphic"),
@@ -223,7 +223,7 @@ def main(argv=None):
         with open(args.from_csv) as f:
             rows = [{k: (v == "True" if v in ("True", "False") else float(v)) for k, v in r.items()}
                     for r in csv.DictReader(f)]
-        write(rows, {}, out, plot=False)
+        write(rows, {}, out)                      # the plot of the widths (no profiles)
         return rows
     meshes = [float(v) for v in args.meshes.split(",")]
     alphas = [float(v) for v in args.alphas.split(",")]
@@ -300,12 +300,19 @@ def write(rows, profiles, out, plot=True):
     ax.set_ylabel("layer width w (mm)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    for (h, a), (t, g) in sorted(profiles.items()):
-        if h == meshes[0] or a == 0:
-            bx.plot(t, g, label=f"alpha {a:g}, h {h:g}")
-    bx.set_xlabel("t along the normal of the A/B yarn line (mm)")
-    bx.set_ylabel("shear angle (deg)")
-    bx.grid(True, alpha=0.3)
+    if profiles:
+        for (h, a), (t, g) in sorted(profiles.items()):
+            if h == meshes[0] or a == 0:
+                bx.plot(t, g, label=f"alpha {a:g}, h {h:g}")
+        bx.set_xlabel("t along the normal of the A/B yarn line (mm)")
+        bx.set_ylabel("shear angle (deg)")
+    else:                                          # from a csv: the widths against the mesh
+        for a in sorted({r["alpha"] for r in rows}):
+            pts = sorted((r["mesh_size"], r["width_mm"]) for r in rows if r["alpha"] == a)
+            bx.loglog(*zip(*pts), "o-", label=f"alpha {a:g}")
+        bx.set_xlabel("mesh size h (mm)")
+        bx.set_ylabel("layer width w (mm)")
+    bx.grid(True, which="both", alpha=0.3)
     bx.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "layer_width.png", dpi=120)
