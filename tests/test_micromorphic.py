@@ -150,3 +150,32 @@ def test_two_ranks_match_serial(tmp_path):
     # the lab tests' criterion, 1e-8 of each column's scale
     assert_histories_equal(read_history(tmp_path / "serial" / "history.csv"),
                            read_history(tmp_path / "mpi" / "history.csv"), rtol=1e-8)
+
+
+def test_a_failed_step_restores_theta(tmp_path):
+    """A failed Newton solve restores every unknown, theta too, before the cut-back retry.
+    The first attempt of the second step is made to fail after scrambling theta (1e3,
+    where |i12| < 1): the retry must start from the restored theta (|theta| < 1), and the
+    run ends where an undisturbed one does (a hyperelastic equilibrium: to 1e-8, the
+    Newton tolerance, of the reaction)."""
+    over = {**MICROMORPHIC, "blank.mesh_size": 10.0, "process.steps": 4, "output.images": False}
+    scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over)
+    clean = forming.run(scene, out=tmp_path / "clean")
+    proc = Process(scene, out=tmp_path / "disturbed")
+    theta = next(t for t in proc.problem.terms if t.name == "second_gradient").theta
+    solve, calls, starts = proc.solver.solve, [], []
+
+    def disturbed():
+        calls.append(1)
+        starts.append(float(np.abs(theta.x.array).max()))
+        if len(calls) == 2:
+            theta.x.array[:] = 1e3
+            return False, 1, 1.0, -3
+        return solve()
+
+    proc.solver.solve = disturbed
+    r = proc.run()
+    assert r.converged and r.summary["cutbacks"] == 1
+    assert starts[2] < 1.0, starts                 # the retry starts from the restored theta
+    f, f_clean = r.history["x_max_reaction_N"][-1], clean.history["x_max_reaction_N"][-1]
+    assert abs(f - f_clean) <= 1e-8 * abs(f_clean)
