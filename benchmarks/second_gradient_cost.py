@@ -147,13 +147,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from mpi4py import MPI  # noqa: E402
-from petsc4py import PETSc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import forming  # noqa: E402
 from forming.solver import Process  # noqa: E402
+from newton_cost import best_times  # noqa: E402
 
 ALPHA = 0.5
 CASES = {
@@ -214,44 +214,16 @@ def match_theta(proc):
 
 
 def iteration_cost(proc, repeat):
-    """Best times (s) of residual, Jacobian, LU numeric + solve at the current u."""
+    """Best times (s) of residual, Jacobian, LU numeric + solve at the current state, with
+    forming's own NonlinearSolver callbacks."""
     s = proc.solver
     x = s.x.duplicate()
     s._load(x)
-    ksp = PETSc.KSP().create(proc.comm)
-    ksp.setOptionsPrefix("sgcost_")
-    ksp.setOperators(s.A)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("lu")
-    pc.setFactorSolverType("mumps")
-    opts = PETSc.Options()
-    opts["sgcost_mat_mumps_icntl_24"] = 1              # null pivots: the membrane is singular off contact
-    opts["sgcost_mat_mumps_icntl_14"] = 200
-    ksp.setFromOptions()
-    dx = x.duplicate()
-    best = {"residual": np.inf, "jacobian": np.inf, "lu": np.inf}
-    for r in range(repeat + 1):
-        t0 = time.perf_counter()
-        s._residual(s.snes, x, s.b)
-        t1 = time.perf_counter()
-        s._jacobian(s.snes, x, s.A, s.A)
-        t2 = time.perf_counter()
-        ksp.solve(s.b, dx)                             # the first includes the symbolic factorisation
-        t3 = time.perf_counter()
-        if r == 0:
-            symbolic = t3 - t2
-            continue
-        for k, v in zip(best, (t1 - t0, t2 - t1, t3 - t2)):
-            best[k] = min(best[k], v)
-    best["lu_first"] = symbolic
-    best["iteration"] = best["residual"] + best["jacobian"] + best["lu"]
-    best["nnz"] = s.A.getInfo()["nz_used"]
+    best = best_times(lambda: s._residual(s.snes, x, s.b), lambda: s._jacobian(s.snes, x, s.A, s.A),
+                      s.A, s.b, x, repeat, proc.comm, "sgcost_")
     best["dofs"] = sum(f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.index_map_bs
                        for f, _ in proc.problem.unknowns)
-    ksp.destroy()
     x.destroy()
-    dx.destroy()
     return best
 
 

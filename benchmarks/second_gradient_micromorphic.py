@@ -202,6 +202,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bias_layer_width import H, K_EL, K_SH, THICKNESS, W, shear_profile, widths  # noqa: E402
+from newton_cost import best_times  # noqa: E402
 
 DEGREE = 2                       # the displacement's Q2 (demos/bias-extension.toml)
 COST_ALPHA = 0.5                 # N.mm, as benchmarks/second_gradient_cost.py
@@ -384,48 +385,13 @@ class Micromorphic:
             o.destroy()
 
 
-def iteration_cost(residual, jacobian, A, b, x, repeat, comm):
-    """Best times (s) of residual, Jacobian, LU numeric + solve at x, with the KSP of
-    benchmarks/second_gradient_cost.py::iteration_cost."""
-    ksp = PETSc.KSP().create(comm)
-    ksp.setOptionsPrefix("mmcost_")
-    ksp.setOperators(A)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("lu")
-    pc.setFactorSolverType("mumps")
-    opts = PETSc.Options()
-    opts["mmcost_mat_mumps_icntl_24"] = 1
-    opts["mmcost_mat_mumps_icntl_14"] = 200
-    ksp.setFromOptions()
-    dx = x.duplicate()
-    best = {"residual": np.inf, "jacobian": np.inf, "lu": np.inf}
-    for r in range(repeat + 1):
-        t0 = time.perf_counter()
-        residual()
-        t1 = time.perf_counter()
-        jacobian()
-        t2 = time.perf_counter()
-        ksp.solve(b, dx)                               # the first includes the symbolic factorisation
-        t3 = time.perf_counter()
-        if r == 0:
-            continue
-        for key, v in zip(best, (t1 - t0, t2 - t1, t3 - t2)):
-            best[key] = min(best[key], v)
-    best["iteration"] = best["residual"] + best["jacobian"] + best["lu"]
-    best["nnz"] = int(A.getInfo()["nz_used"])
-    best["dofs"] = x.getSize()
-    ksp.destroy()
-    dx.destroy()
-    return best
-
-
 def forming_cost(proc, repeat):
     s = proc.solver
     x = s.x.duplicate()
     s._load(x)
-    row = iteration_cost(lambda: s._residual(s.snes, x, s.b), lambda: s._jacobian(s.snes, x, s.A, s.A),
-                         s.A, s.b, x, repeat, proc.comm)
+    row = best_times(lambda: s._residual(s.snes, x, s.b), lambda: s._jacobian(s.snes, x, s.A, s.A),
+                     s.A, s.b, x, repeat, proc.comm, "mmcost_")
+    row["dofs"] = x.getSize()
     x.destroy()
     return row
 
@@ -435,9 +401,11 @@ def micromorphic_cost(mm, repeat):
     res_ctx, jac_ctx = mm.contexts
     x = p.x
     fpetsc.assign(mm.w, x)
-    return iteration_cost(lambda: fpetsc.assemble_residual(None, x, p.b, **res_ctx),
-                          lambda: fpetsc.assemble_jacobian(None, x, p.A, p.A, **jac_ctx),
-                          p.A, p.b, x, repeat, MPI.COMM_WORLD)
+    row = best_times(lambda: fpetsc.assemble_residual(None, x, p.b, **res_ctx),
+                     lambda: fpetsc.assemble_jacobian(None, x, p.A, p.A, **jac_ctx),
+                     p.A, p.b, x, repeat, MPI.COMM_WORLD, "mmcost_")
+    row["dofs"] = x.getSize()
+    return row
 
 
 def run_cost(h, steps, repeat):
