@@ -21,6 +21,9 @@ from forming.invariants import Invariants, shear_angle_deg
 from forming.kinematics import make_kinematics
 from forming.materials import make_material
 
+#: the four sides that ``where = "perimeter"`` names
+PERIMETER = ("x_min", "x_max", "y_min", "y_max")
+
 #: number of copies a face of a quarter blank has in the full blank (SPEC "Results")
 QUARTER_COPIES = {"x_max": 2, "y_max": 2, "x_min": 2, "y_min": 2, "top": 4, "bottom": 4}
 
@@ -162,7 +165,7 @@ def _clamped_boundaries(scene, blank):
     for e in scene["boundary"]:
         if e.get("displacement") is None or "free" in e["displacement"]:
             continue
-        sides = ("x_min", "x_max", "y_min", "y_max") if e["where"] == "perimeter" else (e["where"],)
+        sides = PERIMETER if e["where"] == "perimeter" else (e["where"],)
         names += [n for n in sides if n in blank.boundaries and n not in names]
     return names
 
@@ -170,14 +173,12 @@ def _clamped_boundaries(scene, blank):
 def _micromorphic_term(scene, kin, blank, u, model):
     """W_II by its micromorphic discretisation (forming.micromorphic): theta for i12,
     fixed to the reference on the clamped boundaries."""
-    from forming.micromorphic import DEFAULT_PENALTY, MicromorphicTerm
+    from forming.micromorphic import MicromorphicTerm
 
     c = model.coefficients
     names = _clamped_boundaries(scene, blank)
-    facets = np.unique(np.concatenate([blank.facet_tags.find(blank.boundaries[n]) for n in names])) \
-        if names else np.zeros(0, dtype=np.int32)
-    penalty = scene["second_gradient"].get("penalty") or DEFAULT_PENALTY
-    return MicromorphicTerm(kin, u, (c["i12,1"], c["i12,2"]), float(penalty), facets.astype(np.int32),
+    facets = np.unique(np.concatenate([boundary_facets(blank, n) for n in names])) if names else []
+    return MicromorphicTerm(kin, u, (c["i12,1"], c["i12,2"]), model.penalty, np.asarray(facets, dtype=np.int32),
                             scene["blank"]["degree"])
 
 
@@ -384,7 +385,7 @@ class Problem:
 
 def boundary_facets(blank, where):
     """Facets of a named boundary; 'perimeter' is the union of the four sides."""
-    names = ("x_min", "x_max", "y_min", "y_max") if where == "perimeter" else (where,)
+    names = PERIMETER if where == "perimeter" else (where,)
     return np.unique(np.concatenate([blank.facet_tags.find(blank.boundaries[n]) for n in names]))
 
 

@@ -704,10 +704,12 @@ class Scene:
     def needs_interior_facets(self) -> bool:
         """Interior-facet integrals: the second gradient by interior penalty, or a fabric's
         shell bending."""
+        from forming.second_gradient import term_coefficients
+
         mat = self.data["material"]
         sg = self.data["second_gradient"]
-        coefficients = [] if sg is None else list(sg["alpha"]) + ([] if self.kinematics == "plane" else list(sg["beta"]))
-        by_facets = sg is not None and sg.get("method") != "micromorphic" and any(c > 0 for c in coefficients)
+        by_facets = sg is not None and sg["method"] != "micromorphic" and any(
+            c > 0 for c in term_coefficients(self.kinematics, sg["alpha"], sg["beta"]).values())
         return by_facets or bool(self.kinematics == "shell" and mat.get("bending"))
 
     def with_overrides(self, overrides) -> "Scene":

@@ -87,6 +87,13 @@ TERMS = {
 }
 
 
+def term_coefficients(kind: str, alpha, beta) -> dict:
+    """{term name: coefficient} of the terms of W_II that kinematics ``kind`` has, from
+    alpha = (a1, a2) and beta = (b1, b2) (plane blanks: the alpha terms only)."""
+    c = {"a1": alpha[0], "a2": alpha[1], "b1": beta[0], "b2": beta[1]}
+    return {name: c[key] for name, key, _, _ in TERMS[kind]}
+
+
 # ------------------------------------------------------------------------------------
 # generic C0 interior penalty of an energy of grad grad u
 
@@ -384,8 +391,8 @@ class SecondGradient:
     @property
     def coefficients(self) -> dict:
         """{term name: coefficient (times area_factor)} of the terms this kinematics has."""
-        c = {"a1": self.alpha[0], "a2": self.alpha[1], "b1": self.beta[0], "b2": self.beta[1]}
-        return {name: self.area_factor * c[key] for name, key, _, _ in TERMS[self.kin.kind]}
+        return {name: self.area_factor * c
+                for name, c in term_coefficients(self.kin.kind, self.alpha, self.beta).items()}
 
     @property
     def stiffness(self) -> float:

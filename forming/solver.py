@@ -100,7 +100,8 @@ class NonlinearSolver:
         self._reaction_vector = fpetsc.create_vector(problem.V)
         self.snes = PETSc.SNES().create(comm)
         self.snes.setOptionsPrefix(prefix)
-        u_ctx = self.fields if self.blocked else u
+        #: what x stands for: the list of fields, or the displacement alone
+        self._unknown = u_ctx = self.fields if self.blocked else u
         self._res_ctx = {"u": u_ctx, "residual": self.F, "jacobian": self.J, "bcs": self.bcs}
         if self.blocked:
             self._res_ctx["_blocks"] = self.b.getAttr("_blocks")     # the layout of the blocks in b
@@ -181,20 +182,11 @@ class NonlinearSolver:
         return self.run_snes(self.x, self._load, self._store, lambda: [f.x.array for f in self.fields])
 
     def _load(self, x):
-        if self.blocked:
-            fpetsc.assign(self.fields, x)
-            return
-        with x.localForm() as xl:
-            xl.array[:] = self.problem.u.x.array
+        fpetsc.assign(self._unknown, x)
 
     def _store(self, x):
-        if self.blocked:
-            x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-            fpetsc.assign(x, self.fields)
-            return
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        with x.localForm() as xl:
-            self.problem.u.x.array[:] = xl.array_r
+        fpetsc.assign(x, self._unknown)
 
     def run_snes(self, x, load, store, arrays):
         """Load x, run SNES, store x back; time the assembly apart from the linear solves;
@@ -304,7 +296,7 @@ class Process:
         with self.timer("setup"):
             self.solver = NonlinearSolver(self.problem, scene["solver"], self.timer)
         #: the unknowns (the displacement first) and their converged state before the last step
-        self.unknowns = [f for f, _ in self.problem.unknowns]
+        self.unknowns = self.solver.fields
         self.old = [fem.Function(f.function_space) for f in self.unknowns]
         for f, o in zip(self.unknowns, self.old):
             o.x.array[:] = f.x.array
