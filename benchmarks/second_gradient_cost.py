@@ -157,7 +157,8 @@ from newton_cost import best_times  # noqa: E402
 
 ALPHA = 0.5
 CASES = {
-    "bias": ("bias-extension.toml", {"output.images": False, "output.probes": []},
+    # K_el/K_sh = 1e4, the demo's yarns when this was measured (now 1e6)
+    "bias": ("bias-extension.toml", {"output.images": False, "output.probes": [], "material.K_el": 1.0e3},
              {"without": {}, "with": {"second_gradient.alpha": ALPHA},
               "micromorphic": {"second_gradient.alpha": ALPHA, "second_gradient.method": "micromorphic"}}),
     "hemisphere": ("hemisphere-glass.toml", {"output.images": False, "output.probes": []},

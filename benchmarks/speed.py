@@ -83,11 +83,11 @@ def load_average():
         return None
 
 
-def quick_sets(scene_file):
-    """--set options for the first QUICK_STEPS increments of the scene's full run."""
+def quick_sets(scene_file, increments=QUICK_STEPS):
+    """--set options for the first ``increments`` increments of the scene's full run."""
     raw = tomllib.loads(Path(scene_file).read_text())
     steps = int(raw.get("process", {}).get("steps", 10))
-    k = min(QUICK_STEPS, steps)
+    k = min(increments, steps)
     sets = [f"process.steps={k}"]
     for tool in raw.get("tools", []):
         motion = tool.get("motion")

@@ -57,6 +57,8 @@ ORDER_SLACK = 0.3
 #: sequence is zero to round-off: a displacement on a mirror plane is 1e-16 mm, any
 #: physical difference in these units is many orders above 1e-10
 NOISE_ABS = 1e-10
+#: the statuses of a sequence that is not in the asymptotic range (not extrapolated)
+FLAGGED = ("not monotone", "off order", "not converging")
 OFF_VALUES = (0, 0.0, False, "off", "none", "false")
 
 
@@ -742,7 +744,7 @@ def report(out, keys, rows, target_list, variants):
                 s += "; orders coarse to fine " + ", ".join("-" if p is None else f"{p:.3g}" for p in a["orders"])
             s += f"; {'extrapolated' if a['status'] in ('extrapolated', 'two levels, assumed order') else 'best'}" \
                  f" value {_cell(a['value'])}"
-            if a["status"].startswith(("not monotone", "off order", "not converging")):
+            if a["status"].startswith(FLAGGED):
                 s += f" (not in the asymptotic range: {_flag_reason(a)}; not extrapolated)"
             lines.append(s)
     if target_list:
@@ -752,7 +754,11 @@ def report(out, keys, rows, target_list, variants):
         lines += ["", "## Physical parameters", ""]
         lines += _physical_lines(rows, keys, pkeys, qcols)
     atomic_write_text(out / "study.md", "\n".join(lines) + "\n")
-    _plot(out, rows, keys, dkeys, pkeys, qcols, target_list)
+    # a flagged sequence's "error" is a difference between levels of a quantity that does not
+    # converge (a largest value at a corner) or is zero by symmetry up to noise: drawn beside
+    # the extrapolated ones, its relative value (up to 1e2 for a 1e-6 mm probe) would hide them
+    flagged = {a["quantity"] for a in analyses if a["status"].startswith(FLAGGED)}
+    _plot(out, rows, keys, dkeys, pkeys, qcols, target_list, flagged)
 
 
 def _flag_reason(a):
@@ -847,7 +853,7 @@ def _pareto(points):
             if not any((c2 <= c and e2 <= e) and (c2 < c or e2 < e) for c2, e2 in points)]
 
 
-def _plot(out, rows, keys, dkeys, pkeys, qcols, target_list):
+def _plot(out, rows, keys, dkeys, pkeys, qcols, target_list, flagged=()):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -862,6 +868,8 @@ def _plot(out, rows, keys, dkeys, pkeys, qcols, target_list):
             vals = [r[q] for r in rows if math.isfinite(r.get(q, math.nan))]
             if not vals or max(vals) - min(vals) <= NOISE * max(abs(v) for v in vals) + NOISE_ABS:
                 continue        # no variation beyond the solver's tolerance (a mirror plane's 1e-16 mm)
+            if q in flagged:
+                continue        # not in the asymptotic range: study.md says why
             pts = [(r["wall_s"], r[f"{q}_err"] / abs(r[q]) if r.get(q) else r[f"{q}_err"]) for r in rows]
             pts = [(c, e) for c, e in pts if math.isfinite(c) and math.isfinite(e) and e > 0]
             if pts:
@@ -881,7 +889,9 @@ def _plot(out, rows, keys, dkeys, pkeys, qcols, target_list):
                       + ("the targets" if target_list else "the global quantities") + ")")
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel("estimated error (relative)")
-        ax.set_title("discretisation: " + ", ".join(dkeys), fontsize=8)
+        ax.set_title("discretisation: " + ", ".join(dkeys) + (
+            f" ({len(flagged)} quantities not in the asymptotic range left out: study.md)" if flagged else ""),
+            fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))   # beside the points, not on them

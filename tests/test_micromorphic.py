@@ -19,6 +19,9 @@ from forming.results import load_checkpoint
 from forming.solver import Process
 
 MICROMORPHIC = {"second_gradient.alpha": 1.6, "second_gradient.method": "micromorphic"}
+#: the yarn stiffness the bias-extension comparisons were measured at (K_el/K_sh = 1e4; the
+#: demo's is 1e6): their measured differences and bounds are for it
+AT_1E4 = {"material.K_el": 1.0e3}
 
 
 @pytest.mark.parametrize("cell,degree", [("quadrilateral", 2), ("triangle", 2), ("quadrilateral", 1)])
@@ -44,7 +47,7 @@ def test_homogeneous_shear_is_left_as_it_is(tmp_path, cell, degree):
 
 
 def _bias(tmp_path, h, method):
-    over = {"blank.mesh_size": h, "second_gradient.alpha": 1.6, "output.images": False,
+    over = {**AT_1E4, "blank.mesh_size": h, "second_gradient.alpha": 1.6, "output.images": False,
             "process.steps": 8, "output.probes": []}
     if method:
         over["second_gradient.method"] = method
@@ -91,7 +94,7 @@ def test_quarter_blank_is_the_full_one(tmp_path):
     quarter's mirrored, so the reaction and the shear at the probes agree to the Newton
     tolerance (1e-8 asserted, 1e-12 measured; the interior penalty, whose mirror terms are
     weak, differs by 2e-5 here)."""
-    over = {**MICROMORPHIC, "blank.mesh_size": 5.0, "process.steps": 8, "output.images": False,
+    over = {**MICROMORPHIC, **AT_1E4, "blank.mesh_size": 5.0, "process.steps": 8, "output.images": False,
             "output.probes": [[0.0, 0.0], [50.0, 0.0]]}
     quarter = forming.run(forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over),
                           out=tmp_path / "quarter")
@@ -107,7 +110,7 @@ def test_quarter_blank_is_the_full_one(tmp_path):
 
 def test_no_interior_facets_and_no_ghosts(tmp_path):
     scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml",
-                               overrides={**MICROMORPHIC, "blank.mesh_size": 10.0})
+                               overrides={**MICROMORPHIC, **AT_1E4, "blank.mesh_size": 10.0})
     p = Process(scene, out=tmp_path)
     s = p.solver
     forms = list(s.F) + [a for row in s.J for a in row if a is not None]
@@ -121,7 +124,7 @@ def test_restart_continues_identically(tmp_path):
     """theta is part of the checkpoint: a run stopped after 3 of 6 steps and restarted
     gives the uninterrupted history to 1e-10 (the restart criterion of the process)."""
     scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides={
-        **MICROMORPHIC, "blank.mesh_size": 10.0, "process.steps": 6, "output.images": False})
+        **MICROMORPHIC, **AT_1E4, "blank.mesh_size": 10.0, "process.steps": 6, "output.images": False})
     full = forming.run(scene, out=tmp_path / "full")
     run = Process(scene, out=tmp_path / "part")
     part = run.run(stop_after=3)
@@ -141,7 +144,7 @@ def test_restart_continues_identically(tmp_path):
 
 @pytest.mark.mpi
 def test_two_ranks_match_serial(tmp_path):
-    sets = ["output.images=false", "blank.mesh_size=5", "process.steps=5", "second_gradient.alpha=1.6",
+    sets = ["output.images=false", "blank.mesh_size=5", "process.steps=5", "second_gradient.alpha=1.6", "material.K_el=1e3",
             "second_gradient.method=micromorphic"]
     path = ROOT / "demos" / "bias-extension.toml"
     serial = forming.run(forming.Scene.load(path, overrides=sets), out=tmp_path / "serial")
@@ -158,7 +161,7 @@ def test_a_failed_step_restores_theta(tmp_path):
     where |i12| < 1): the retry must start from the restored theta (|theta| < 1), and the
     run ends where an undisturbed one does (a hyperelastic equilibrium: to 1e-8, the
     Newton tolerance, of the reaction)."""
-    over = {**MICROMORPHIC, "blank.mesh_size": 10.0, "process.steps": 4, "output.images": False}
+    over = {**MICROMORPHIC, **AT_1E4, "blank.mesh_size": 10.0, "process.steps": 4, "output.images": False}
     scene = forming.Scene.load(ROOT / "demos" / "bias-extension.toml", overrides=over)
     clean = forming.run(scene, out=tmp_path / "clean")
     proc = Process(scene, out=tmp_path / "disturbed")

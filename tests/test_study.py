@@ -29,6 +29,7 @@ def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
     code = main(["study", str(ROOT / "demos" / "bias-extension.toml"), "--vary", "blank.mesh_size=20,10",
                  "--set", "process.steps=2", "--set", "output.images=false", "--out", str(out), "--quiet",
+                 "--set", "material.K_el=1e3",          # YARNS_1E4 (below)
                  "--target", "mean_shear_deg=5%", "--target", "max_shear_deg=1e-6"])
     assert code == 0
     with open(out / "study.csv") as f:
@@ -158,7 +159,7 @@ def test_expected_order_comes_from_the_solutions_regularity():
     bias = forming.Scene.load(BIAS).data
     lo, hi, why = expected_order("blank.mesh_size", bias)
     assert (lo, hi) == (1.0, 4.0) and "kinks" in why
-    assert stiffness_ratio(bias["material"]) == 1000.0 / 0.1
+    assert stiffness_ratio(bias["material"]) == 1.0e5 / 0.1      # the demo's glass-like 1e6
     strip = forming.Scene.load(ROOT / "demos" / "strip-svk.toml").data
     assert expected_order("blank.mesh_size", strip)[:2] == (2.0, 4.0)
     glass = forming.Scene.load(ROOT / "demos" / "tension-glass.toml").data["material"]
@@ -240,7 +241,12 @@ def test_bad_study_input_is_exit_2_before_anything_runs(tmp_path, capsys, args, 
 # --- --jobs, restart, failed variants -----------------------------------------------------
 
 BIAS = str(ROOT / "demos" / "bias-extension.toml")
-CHEAP = ["--set", "process.steps=2", "--set", "output.images=false", "--quiet"]
+#: the yarns these small studies were measured with (K_el/K_sh = 1e4; the demo's 1e6 needs
+#: more Newton iterations on a 20 mm mesh in 2 steps, and its coarse reaction is not yet at
+#: the kinks' order): the study's mechanics, not the demo's physics
+YARNS_1E4 = ["--set", "material.K_el=1e3"]
+AS_SHIPPED = ["--set", "process.steps=2", "--set", "output.images=false", "--quiet"]
+CHEAP = [*AS_SHIPPED, *YARNS_1E4]
 SAME = ["dofs", "steps", "newton_iterations", "converged", *QUANTITIES]
 
 
@@ -327,7 +333,7 @@ def test_the_table_is_written_as_each_variant_is_known(study, tmp_path):
     def progress(line):
         seen.append((line, [r["variant"] for r in _csv(out)]))
 
-    scene = Scene.load(BIAS, overrides=["process.steps=2", "output.images=false"])
+    scene = Scene.load(BIAS, overrides=["process.steps=2", "output.images=false", "material.K_el=1e3"])
     run_study(scene, {"blank.mesh_size": [20, 10]}, out=out, progress=progress)
     assert [s[1] for s in seen] == [["0"], ["0", "1"]]
     assert all("already complete, not run again" in s[0] for s in seen)
@@ -397,19 +403,19 @@ def three_zone_shear(d, L0):
 
 
 def test_extrapolated_central_shear_is_closer_to_the_three_zone_kinematics(tmp_path):
-    """The bias extension at K_el/K_sh = 1e7 (K_el = 1e6 MPa), where the model's own limit
-    is the inextensible three-zone kinematics (the yarns' stress channels ~ L sqrt(K_sh /
-    K_el) = 0.03 mm wide; a yarn-aligned mesh gives 34.20-34.22 degrees already at 10 mm
-    for 34.23 at 1e6): on the structured quadrilaterals (20, 10, 5 mm, 2 steps) the central
-    shear converges at the kinks' order 1 (measured 1.15), and the extrapolated value
-    (measured 34.44) is closer to the three-zone 34.23 degrees than the finest run (35.20).
-    At the demo's 1e4 the model's limit is 33.2 (the yarns stretch), and the extrapolation
-    goes there: benchmarks/reports/bias-extension-study.md."""
+    """The bias extension as shipped (demos/bias-extension.toml: K_el/K_sh = 1e6, a glass
+    fabric's ratio), where the model's own limit is within 0.1 degree of the inextensible
+    three-zone kinematics (the yarns' stress channels ~ L sqrt(K_sh / K_el) = 0.1 mm wide):
+    on the structured quadrilaterals (20, 10, 5 mm, 2 steps) the central shear converges at
+    the kinks' order 1 (measured 1.13), and the extrapolated value (measured 34.38) is closer
+    to the three-zone 34.23 degrees than the finest run (35.17). With the yarns of K_el/K_sh
+    = 1e4 the model's limit is 33.2 (the yarns stretch) and the extrapolation goes there, 1
+    degree from the three-zone value (benchmarks/reports/bias-extension-study.md); run with
+    them (--set material.K_el=1e3) this test fails."""
     from forming.study import richardson
 
-    out = tmp_path / "stiff"
-    assert main(["study", BIAS, "--vary", "blank.mesh_size=20,10,5", "--set", "material.K_el=1e6", *CHEAP,
-                 "--out", str(out)]) == 0
+    out = tmp_path / "demo"
+    assert main(["study", BIAS, "--vary", "blank.mesh_size=20,10,5", *AS_SHIPPED, "--out", str(out)]) == 0
     rows = _csv(out)
     f = [float(r["probe0_shear_deg"]) for r in rows]
     ref = three_zone_shear(25.0, 100.0)
