@@ -3,7 +3,8 @@
 Only what the scene names is built: the material's energy always; the second gradient
 only with ``[second_gradient]`` (or a shell fabric's ``bending``); one contact term per
 tool only with ``[[tools]]``; the pseudo-viscous term only with ``process.stabilization``,
-the normal contact damping only with ``process.contact_damping``.
+the normal contact damping only with ``process.contact_damping``; the blank's weight only
+with ``blank.areal_mass`` (forming.weight).
 Each effect is an :class:`forming.terms.EnergyTerm`; the residual is the derivative of the
 sum of their energies plus the non-potential parts (friction), the Jacobian its derivative.
 """
@@ -498,6 +499,11 @@ def build_problem(scene, blank, make_extra_terms=None) -> Problem:
         terms += second_gradient_terms(scene, kin, blank, u)
     if make_extra_terms is not None:
         terms += make_extra_terms(kin, V, u, u_prev)
+    if b.get("areal_mass"):                              # absent: no weight, not compiled
+        from forming.weight import WeightTerm
+
+        terms.append(WeightTerm(b["areal_mass"], u, b["thickness"], kin.kind == "solid", b["degree"] + 1,
+                                1.0 / scene["process"]["steps"]))
     stab = scene["process"].get("stabilization")
     if stab:
         e_ref = getattr(material, "reference_stiffness", lambda: 1.0)()

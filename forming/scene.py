@@ -55,6 +55,10 @@ BLANK = {
     "mesh_file": Key("string", None, doc="a gmsh .msh file, relative to the scene file"),
     "outline": Key("string", None, doc="a closed polyline (CSV x,y or DXF, e.g. forming export --trim's flat "
                                        "pattern), relative to the scene file: the blank cut to it (forming.blank)"),
+    # the blank's weight (forming.weight): its mass per unit area of the flat blank, pulled
+    # along -z by standard gravity; absent: no weight, nothing compiled
+    "areal_mass": Key("number", None, lo=0.0, lo_open=True, unit="kg/m^2",
+                      what="a mass per unit area > 0 (kg/m^2), e.g. 0.6 for a glass fabric"),
 }
 SECOND_GRADIENT = {
     "alpha": Key("pair", unit="N (solids), N mm (shells, plane)", doc="[a1, a2]: i12 gradients"),
@@ -246,6 +250,11 @@ def _validate_blank(ck, d, base_dir):
     if kind is not None:
         b["cell"] = ck.choice(t, "cell", p, CELLS[kind], CELLS[kind][0])
     b.update(check_keys(ck, t, _some(BLANK, "layers", "degree", "yarn_angles"), p))
+    if "areal_mass" in t:                     # absent unless named: a scene without it is as before
+        b["areal_mass"] = BLANK["areal_mass"].check(ck, t, "areal_mass", p)
+        if kind == "plane" and b["areal_mass"] is not None:
+            ck.add(p + "areal_mass", b["areal_mass"], "only with kinematics \"shell\" or \"solid\" (a plane "
+                   "membrane has no out-of-plane motion for its weight to act on)")
     ya = b["yarn_angles"]
     if ya is not None:
         diff = (ya[1] - ya[0]) % 180.0
