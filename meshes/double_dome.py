@@ -24,8 +24,16 @@ Placement (the scene's frame, mm): the die's top plane z = 0, its cavity 60 deep
 z = -60); the punch at the start of its 60 mm stroke, its nose at z = 2 (1 mm above a 1 mm
 blank lying on the die), base plane z = 62; closed (nose at z = -58) it leaves the 2 mm
 clearance. Quarter model, x >= 0, y >= 0: both meshes reach MARGIN mm beyond the mirror
-planes x = 0 and y = 0 so that their open edges are out of the blank's reach; the die to
-the plate's edge (470 x 270: x = 235, y = 135), the punch 10 mm beyond its outline.
+planes x = 0 and y = 0 so that their open edges are out of the blank's reach; both to the
+die plate's edge (470 x 270: x = 235, y = 135): the punch's base plane covers the whole
+plate, as a press's upper platen does. Closed, it is 2 mm above the die's top plane, 1 mm
+above the top of a flange lying on it: no holder (it never presses a flat flange), but a
+flange that lifts off the die meets a plane, not an edge. With the base plane 10 mm beyond
+the punch's outline only (as first made), the flange free of a holder bent up around the
+R20 entry (up to 19 mm above the die at the blank's ends, 14 mm with the blank's weight)
+and wrapped around that open edge from 53.4 mm of stroke (0/90, 15 mm blank): the contact
+normal turns by 90 degrees across an edge, and Newton stalled there (|r| 0.7-5.8 N, 30
+iterations at every cut, to dtau 1.6e-5).
 
 The (x, y) domain is meshed by gmsh (frontal-Delaunay) with the size from the sagitta
 rule h = sqrt(8 delta R) on the smallest radius R within 3 mm (delta = SAGITTA), at most
@@ -152,7 +160,8 @@ def size(x, y):
 
 #: the kept files: (x_max, y_max) of the domain, from -MARGIN
 PARTS = {
-    "double-dome/punch.msh": (X_DOME + RHO2 + 10.0, RHO2 + 10.0),
+    # the punch's base plane as large as the die's plate: see the module's docstring
+    "double-dome/punch.msh": (235.0, 135.0),
     "double-dome/die.msh": (235.0, 135.0),
 }
 
