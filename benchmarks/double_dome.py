@@ -138,6 +138,8 @@ def main():
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--results", action="append", default=[], metavar="NAME=DIR",
                     help="read demo NAME's results from DIR instead of OUT/NAME (with --report-only)")
+    ap.add_argument("--notes", default=None, metavar="PATH",
+                    help="a markdown file appended to the report (how the runs were made)")
     args = ap.parse_args()
 
     import time
@@ -227,6 +229,43 @@ def main():
                      f"{max(W):.3f} |")
     lines += ["", "Forces are for the full blank (4x the quarter's). Nodes: the shell's displacement nodes of the quarter "
               "(degree 2).", ""]
+
+    # --- energies: what the stabilization took -------------------------------------------
+    lines += ["## Energies: the stabilization's share", "",
+              "The punch's work W = ∫ F ds (the history's punch force against the stroke, trapezoids), the blank's "
+              "strain energy U (energy_mJ), the pseudo-viscous stabilization's dissipated energy D "
+              "(stabilization_energy_mJ) at the end: D / U is the history's stabilization_ratio, D / W the share of "
+              "the punch's work (and so, on average over the stroke, of the punch force) that the stabilization "
+              "took rather than the fabric, the friction or the blank's weight. The punch's base plane (it covers "
+              "the die plate: meshes/double_dome.py) at the end: the flange's nodes beyond the punch's outline that "
+              "touch it, and its force on them (the penalty pressure K (-g) lumped on the quarter's nodes, a "
+              "rough estimate, full blank).", "",
+              "| yarns | W mJ | U mJ | D mJ | D / U | D / W | flange nodes | lifted > 0.1 mm | touching the base "
+              "plane | its force N (of the punch's) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, label in DEMOS.items():
+        if name not in fe:
+            continue
+        s, rows, d, ref_nodes, centre = fe[name]
+        st = np.array([r["stroke_mm"] for r in rows])
+        F = np.array([r["punch_force_N"] for r in rows])
+        W = float(np.sum(0.5 * (F[1:] + F[:-1]) * np.diff(st)))          # N mm = mJ
+        last = rows[-1]
+        U, D = last["energy_mJ"], last.get("stabilization_energy_mJ", 0.0)
+        X = d.nodes
+        R0 = ref_nodes
+        q = (R0[:, 0] > -1e-6) & (R0[:, 1] > -1e-6)
+        f = dd.surface(X[:, 0], X[:, 1])[0]
+        flat = q & (f >= dd.BASE - 1e-9)
+        base = dd.BASE + dd.CLEARANCE - last["stroke_mm"]                 # the base plane's z now
+        pen = X[:, 2] + 0.5 - base                                      # t/2: the mid-surface contact
+        lifted = int(np.sum(X[flat, 2] - 0.5 > 0.1))
+        touch = int(np.sum(pen[flat] > -1e-3))
+        K = 1.0                                                         # the demos' contact.stiffness
+        Fb = 4.0 * K * float(np.sum(np.clip(pen[flat], 0.0, None))) * (HALF[0] * HALF[1] / q.sum())
+        lines.append(f"| {label} | {W:.1f} | {U:.1f} | {D:.1f} | {D / U if U > 0 else float('nan'):.2f} | "
+                     f"{D / W if W > 0 else float('nan'):.2f} | {int(flat.sum())} | {lifted} | {touch} | "
+                     f"{Fb:.1f} (of {F[-1]:.1f}) |")
+    lines.append("")
 
     # --- shear along the lines ------------------------------------------------------------
     s_line = np.linspace(0.0, 1.0, 201)
@@ -396,13 +435,22 @@ def main():
               "base fillets the two differ in position and so in shear.",
               "3. The flange: a plane does not change a net, so the net's flange keeps the shear its cells had when "
               "they left the punch, and its outline is where inextensible yarns must come from. Ours is drawn in "
-              "against the die's friction (μ = 0.1) and its flange, free with no holder, can lift and wrinkle.",
+              "against the die's friction (μ = 0.1) and its flange, free with no holder, lifts (bent up around the die's "
+              "R20 entry by the fabric's bending stiffness, against its weight) and wrinkles; the punch's base "
+              "plane, 2 mm above the die's top plane when closed, flattens what is lifted into the last 1 mm "
+              "(the energies' table: the nodes that touch it and its force), and its friction holds it there.",
               "4. ±45: the generators are the geodesics at ±45° from the centre, one kinematic choice; the fabric's "
               "yarns through the centre are not held on them (the mirror lines are not yarns), its field is the "
               "energy's minimiser, so away from the ridge the two differ most for ±45.",
-              "5. The pseudo-viscous stabilization of the runs (process.stabilization, needed without a holder: the "
-              "lifted flange is a mechanism for a quasi-static solver) takes part of the punch force; its "
-              "dissipated energy is in the history (stabilization_ratio).", ""]
+              "5. The pseudo-viscous stabilization of the runs (process.stabilization, needed without a holder: "
+              "the lifted flange has no definite position for a quasi-static solver) takes part of the punch's "
+              "work: D / W in the energies' table. The blank's weight (blank.areal_mass) lets it be 10x smaller "
+              "than without (1e-6: 1e-5 was needed without weight). The net has neither.",
+              "6. The weight sags the blank into the cavity before the punch reaches it (about 8 mm, carried by "
+              "its bending alone), so ours meets the punch later and less at once than the net, which starts "
+              "from the first contact point.", ""]
+    if args.notes:
+        lines += [Path(args.notes).read_text().rstrip(), ""]
     report.write_text("\n".join(lines) + "\n")
     print(f"wrote {report}")
     return 0

@@ -260,27 +260,37 @@ def test_the_double_dome_demos_validate(name):
 @pytest.mark.slow
 @needs_mesh_tools
 def test_the_double_dome_first_increments(tmp_path):
-    """The 0/90 scene on a coarse blank (30 mm), its first 3 mm: every increment converges,
-    the punch's flat nose (|x| <= 95, |y| <= 14.6) meets the blank's top after the 1 mm
-    between them and pushes it: the blank's centre is never above the nose, uz <= -(s - 1)
-    + the punch's largest penetration (>= 0; the mid-surface contact: gap = nose - (0.5 +
-    uz) - t/2), and is moved down by at least half the nose's travel past contact (it may
-    sag below the nose: the flange lifts freely, there is no holder); the punch pushes
-    (force > 0)."""
+    """The 0/90 scene on a coarse blank (30 mm), its first 3 mm: every increment converges;
+    the blank, under its weight (blank.areal_mass, applied over the first nominal
+    increment), sags into the die's cavity ahead of the punch: its centre is never above
+    the punch's flat nose (|x| <= 95, |y| <= 14.6; the mid-surface contact, gap = nose -
+    (0.5 + uz) - t/2, up to the punch's largest penetration), and sags about 8 mm, beyond
+    the nose's 3 mm: the punch never touches it. While it sags the pseudo-viscous
+    stabilization carries part of its weight; settled, the die carries the whole weight,
+    q x 470 x 270 mm (the mirror planes carry no vertical force), to 5e-4: the solver's
+    atol is 1e-5 N on a 0.75 N weight, but the last increment still sags the centre by
+    0.015 mm and the stabilization holds 1.2e-4 of the weight against it (measured: 1.5e-3
+    at 0.064 mm of sag per increment, in proportion)."""
     import forming
     from forming.results import read_history
+    from forming.weight import pressure
 
     scene = forming.Scene.load(ROOT / "demos" / "double-dome.toml", overrides={
         "blank.mesh_size": 30.0, "tools.punch.motion": [0.0, 0.0, -3.0], "process.steps": 6,
         "output.images": False, "output.checkpoint_every": 0})
+    weight = pressure(scene.data["blank"]["areal_mass"]) * 470.0 * 270.0
     result = forming.run(scene, out=tmp_path / "run")
     assert result.converged
     rows = read_history(tmp_path / "run" / "history.csv")
     assert rows[-1]["stroke_mm"] == pytest.approx(3.0)
-    pushed = [r for r in rows if r["stroke_mm"] >= 2.0]
-    assert len(pushed) >= 2
-    for r in pushed:
+    loaded = [r for r in rows if r["time_fraction"] >= 1.0 / 6.0 - 1e-12]   # the whole weight on (1 / steps)
+    assert len(loaded) >= 2
+    for r in loaded:
         travel = r["stroke_mm"] - 1.0
         assert r["probe0_uz_mm"] <= -travel + r["punch_penetration_mm"] + 1e-9, r
-        assert r["probe0_uz_mm"] <= -0.5 * travel, r
-        assert r["punch_force_N"] > 0.0
+        assert r["punch_force_N"] == 0.0, r          # the sagged blank is ahead of the nose
+        # the stabilization resists the sag, it never pushes: the die carries at most the weight
+        assert r["die_force_N"] <= weight * (1.0 + 1e-4), r
+    # settled (the centre moved 0.015 mm in the last increment, of its 8 mm sag): the weight
+    assert abs(rows[-1]["probe0_uz_mm"] - rows[-2]["probe0_uz_mm"]) < 0.05
+    assert rows[-1]["die_force_N"] == pytest.approx(weight, rel=5e-4)
