@@ -240,8 +240,11 @@ def main():
               "the die plate: meshes/double_dome.py) at the end: the flange's nodes beyond the punch's outline that "
               "touch it, and its force on them (the penalty pressure K (-g) lumped on the quarter's nodes, a "
               "rough estimate, full blank).", "",
-              "| yarns | W mJ | U mJ | D mJ | D / U | D / W | flange nodes | lifted > 0.1 mm | touching the base "
-              "plane | its force N (of the punch's) |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "The stabilization's force on the blank, S = F_punch + weight - F_die (the blank's vertical "
+              "balance: the mirror planes carry no vertical force), is its share of the punch force at a stroke.", "",
+              "| yarns | W mJ | U mJ | D mJ | D / U | D / W | weight N | S / F_punch at 30 mm | at 50 mm | at the end | "
+              "flange nodes | lifted > 0.1 mm | touching the base plane | its force N (of the punch's) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, label in DEMOS.items():
         if name not in fe:
             continue
@@ -262,9 +265,16 @@ def main():
         touch = int(np.sum(pen[flat] > -1e-3))
         K = 1.0                                                         # the demos' contact.stiffness
         Fb = 4.0 * K * float(np.sum(np.clip(pen[flat], 0.0, None))) * (HALF[0] * HALF[1] / q.sum())
+        m = (s.get("scene") or {}).get("blank", {}).get("areal_mass") or 0.0
+        weight = m * 9.80665e-6 * 4.0 * HALF[0] * HALF[1]                 # N, the full blank
+        Fd = np.array([r["die_force_N"] for r in rows])
+
+        def share(at):
+            i = int(np.argmin(np.abs(st - at)))
+            return f"{(F[i] + weight - Fd[i]) / F[i]:.3f}" if F[i] > 0 else "(no contact)"
         lines.append(f"| {label} | {W:.1f} | {U:.1f} | {D:.1f} | {D / U if U > 0 else float('nan'):.2f} | "
-                     f"{D / W if W > 0 else float('nan'):.2f} | {int(flat.sum())} | {lifted} | {touch} | "
-                     f"{Fb:.1f} (of {F[-1]:.1f}) |")
+                     f"{D / W if W > 0 else float('nan'):.2f} | {weight:.3f} | {share(30.0)} | {share(50.0)} | "
+                     f"{share(st[-1])} | {int(flat.sum())} | {lifted} | {touch} | {Fb:.1f} (of {F[-1]:.1f}) |")
     lines.append("")
 
     # --- shear along the lines ------------------------------------------------------------
