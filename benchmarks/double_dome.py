@@ -88,6 +88,13 @@ def fe_state(results):
     return summary, rows, d, ref_nodes, centre
 
 
+def wall_time(rows):
+    """The run's wall time from its history: a restarted run's clock starts again at the
+    restart (wall_s drops), so the parts are added (each up to the state it went on from)."""
+    w = [r["wall_s"] for r in rows]
+    return sum(a for a, b in zip(w[:-1], w[1:]) if b < a) + w[-1]
+
+
 def outline_points(ref_nodes, cur_nodes):
     """The quarter's free edges x = 235 and y = 135: (reference, current) nodes, ordered."""
     q = (ref_nodes[:, 0] > -1e-6) & (ref_nodes[:, 1] > -1e-6)
@@ -224,7 +231,7 @@ def main():
         nodes = int(s.get("dofs", 0)) // 3
         status = "partial: its last checkpoint" if s.get("partial") else (0 if s.get("converged") else 3)
         lines.append(f"| {label} | {rc.get(name, status)} | {last['stroke_mm']:.2f} | "
-                     f"{s.get('steps')} | {s.get('newton_iterations')} | {s['time_s']['total']:.0f} | {nodes} | "
+                     f"{s.get('steps')} | {s.get('newton_iterations')} | {wall_time(rows):.0f} | {nodes} | "
                      f"{s.get('cells')} | {last['max_shear_deg']:.1f} | {F[-1]:.1f} | {max(F):.1f} | {W[-1]:.3f} | "
                      f"{max(W):.3f} |")
     lines += ["", "Forces are for the full blank (4x the quarter's). Nodes: the shell's displacement nodes of the quarter "
