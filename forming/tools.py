@@ -564,12 +564,14 @@ class MeshTool(Tool):
         j = np.flatnonzero(pt.flat[st["tri"][i]])
         if len(j):
             t = st["tri"][i[j]]
-            u = _on_plane(y[i[j]], pt.corners[t])
+            C = pt.corners[t]
+            u = _on_plane(y[i[j]], C)
             inside = np.all(u >= 0.0, axis=1) & (u.sum(axis=1) <= 1.0)
-            j, t, u = j[inside], t[inside], u[inside]
+            j, t, u, C = j[inside], t[inside], u[inside], C[inside]
             b = np.column_stack([1.0 - u.sum(axis=1), u])
-            x = np.einsum("ij,ijk->ik", b, pt.corners[t])
-            within = np.einsum("ij,ij->i", y[i[j]] - x, y[i[j]] - x) <= radius * radius
+            x = np.einsum("ij,ijk->ik", b, C)
+            r = y[i[j]] - x
+            within = np.einsum("ij,ij->i", r, r) <= radius * radius
             P[i[j[within]]], N[i[j[within]]] = x[within], pt.face_normals[t[within]]
             st["b"][i[j]] = b
             i = np.delete(i, j)
@@ -1088,22 +1090,38 @@ def _on_plane(Y, C):
 
 def _newton_on_patches(Y, C, K, u, steps):
     """``steps`` Newton steps of :func:`project_on_patches` from the parameters u (k, 2):
-    (the clamped parameters, the last unclamped ones, the last step's size)."""
-    def dot(a, b):
-        return np.einsum("ij,ij->i", a, b)
+    (the clamped parameters, the last unclamped ones, the last step's size).
 
-    x12 = K[:, 0] + K[:, 2] - K[:, 1]
+    The arithmetic of :func:`nagata_point` and of the step, each product and sum in the
+    same order (the same numbers to the bit), with fewer numpy calls: the products that the
+    point and its tangents share computed once, the dot products with the fixed
+    coefficients in one einsum, the clamp without fancy indexing."""
+    p0, p1, p2 = C[:, 0], C[:, 1], C[:, 2]
+    c01, c12, c02 = K[:, 0], K[:, 1], K[:, 2]
+    # the Hessian's coefficients: x_11 = -2 c01, x_22 = -2 c02, x_12 = c12 - c01 - c02
+    KK = np.stack([K[:, 0], K[:, 2], K[:, 0] + K[:, 2] - K[:, 1]], axis=1)
     for _ in range(steps):
-        x, T1, T2 = nagata_point(np.column_stack([1.0 - u.sum(axis=1), u]), C, K)
+        b1, b2 = u[:, 0:1], u[:, 1:2]
+        b0 = 1.0 - (b1 + b2)
+        # nagata_point(b, C, K), its products shared
+        c01b0, c12b1, c02b0 = c01 * b0, c12 * b1, c02 * b0
+        x = b0 * p0 + b1 * p1 + b2 * p2 - c01b0 * b1 - c12b1 * b2 - c02b0 * b2
+        d0 = p0 - c01 * b1 - c02 * b2
+        T = np.stack([p1 - c01b0 - c12 * b2 - d0, p2 - c12b1 - c02b0 - d0], axis=1)
         r = Y - x
-        g1, g2 = -dot(r, T1), -dot(r, T2)
-        a11, a12, a22 = dot(T1, T1), dot(T1, T2), dot(T2, T2)
-        h11, h22, h12 = a11 - 2.0 * dot(r, K[:, 0]), a22 - 2.0 * dot(r, K[:, 2]), a12 - dot(r, x12)
+        rT = np.einsum("ij,ikj->ik", r, T)
+        rK = np.einsum("ij,ikj->ik", r, KK)
+        TT = np.einsum("ikj,ilj->ikl", T, T)
+        g1, g2 = -rT[:, 0], -rT[:, 1]
+        a11, a12, a22 = TT[:, 0, 0], TT[:, 0, 1], TT[:, 1, 1]
+        h11, h22, h12 = a11 - 2.0 * rK[:, 0], a22 - 2.0 * rK[:, 1], a12 - rK[:, 2]
         det = h11 * h22 - h12 * h12
         gn = ~(det > 0.1 * (a11 * a22 - a12 * a12)) | ~(h11 > 0.0)
         h11, h12, h22 = np.where(gn, a11, h11), np.where(gn, a12, h12), np.where(gn, a22, h22)
         det = h11 * h22 - h12 * h12
-        free = u + np.column_stack([-(h22 * g1 - h12 * g2) / det, -(h11 * g2 - h12 * g1) / det])
+        free = np.empty_like(u)
+        free[:, 0] = u[:, 0] + -(h22 * g1 - h12 * g2) / det
+        free[:, 1] = u[:, 1] + -(h11 * g2 - h12 * g1) / det
         new = _clamp_to_triangle(free)
         last = np.abs(new - u).max(axis=1)
         u = new
@@ -1114,10 +1132,10 @@ def _clamp_to_triangle(u):
     """(b1, b2) pairs (k, 2) moved into the triangle b1, b2 >= 0, b1 + b2 <= 1 (beyond the
     hypotenuse: along it's normal in the parameter plane)."""
     u = np.maximum(u, 0.0)
-    over = u.sum(axis=1) - 1.0
-    out = over > 0.0
-    u[out] -= 0.5 * over[out, None]
-    return np.clip(u, 0.0, 1.0)
+    over = (u[:, 0] + u[:, 1]) - 1.0
+    # subtracting 0.0 where inside leaves u as it is, to the bit
+    u -= np.where(over > 0.0, 0.5 * over, 0.0)[:, None]
+    return np.clip(u, 0.0, 1.0, out=u)
 
 
 TOOL_SHAPES = {cls.shape: cls for cls in (Sphere, Hemisphere, Plane, Ring, MeshTool)}
