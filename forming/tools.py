@@ -1108,12 +1108,12 @@ def _newton_on_patches(Y, C, K, u, steps):
         x = b0 * p0 + b1 * p1 + b2 * p2 - c01b0 * b1 - c12b1 * b2 - c02b0 * b2
         d0 = p0 - c01 * b1 - c02 * b2
         T = np.stack([p1 - c01b0 - c12 * b2 - d0, p2 - c12b1 - c02b0 - d0], axis=1)
+        T1, T2 = T[:, 0], T[:, 1]
         r = Y - x
         rT = np.einsum("ij,ikj->ik", r, T)
         rK = np.einsum("ij,ikj->ik", r, KK)
-        TT = np.einsum("ikj,ilj->ikl", T, T)
         g1, g2 = -rT[:, 0], -rT[:, 1]
-        a11, a12, a22 = TT[:, 0, 0], TT[:, 0, 1], TT[:, 1, 1]
+        a11, a12, a22 = np.einsum("ij,ij->i", T1, T1), np.einsum("ij,ij->i", T1, T2), np.einsum("ij,ij->i", T2, T2)
         h11, h22, h12 = a11 - 2.0 * rK[:, 0], a22 - 2.0 * rK[:, 1], a12 - rK[:, 2]
         det = h11 * h22 - h12 * h12
         gn = ~(det > 0.1 * (a11 * a22 - a12 * a12)) | ~(h11 > 0.0)
