@@ -158,6 +158,7 @@ def main():
     from matplotlib.collections import PolyCollection
 
     from forming import net_drape as nd
+    from forming.weight import pressure
 
     out = Path(args.out)
     report = Path(args.report)
@@ -270,10 +271,11 @@ def main():
         pen = X[:, 2] + 0.5 - base                                      # t/2: the mid-surface contact
         lifted = int(np.sum(X[flat, 2] - 0.5 > 0.1))
         touch = int(np.sum(pen[flat] > -1e-3))
-        K = 1.0                                                         # the demos' contact.stiffness
+        ran = s.get("scene") or {}
+        K = ran.get("contact", {}).get("stiffness", 1.0)                # the run's penalty, N/mm^3
         Fb = 4.0 * K * float(np.sum(np.clip(pen[flat], 0.0, None))) * (HALF[0] * HALF[1] / q.sum())
-        m = (s.get("scene") or {}).get("blank", {}).get("areal_mass") or 0.0
-        weight = m * 9.80665e-6 * 4.0 * HALF[0] * HALF[1]                 # N, the full blank
+        m = ran.get("blank", {}).get("areal_mass") or 0.0
+        weight = pressure(m) * 4.0 * HALF[0] * HALF[1]                  # N, the full blank
         Fd = np.array([r["die_force_N"] for r in rows])
 
         def share(at):

@@ -912,10 +912,11 @@ def nagata_point(b, corners, coef):
     p0, p1, p2 = corners[:, 0], corners[:, 1], corners[:, 2]
     c01, c12, c02 = coef[:, 0], coef[:, 1], coef[:, 2]
     b0, b1, b2 = b[:, 0:1], b[:, 1:2], b[:, 2:3]
-    x = b0 * p0 + b1 * p1 + b2 * p2 - c01 * b0 * b1 - c12 * b1 * b2 - c02 * b0 * b2
+    c01b0, c12b1, c02b0 = c01 * b0, c12 * b1, c02 * b0      # shared by x and the tangents
+    x = b0 * p0 + b1 * p1 + b2 * p2 - c01b0 * b1 - c12b1 * b2 - c02b0 * b2
     d0 = p0 - c01 * b1 - c02 * b2
-    T1 = p1 - c01 * b0 - c12 * b2 - d0
-    T2 = p2 - c12 * b1 - c02 * b0 - d0
+    T1 = p1 - c01b0 - c12 * b2 - d0
+    T2 = p2 - c12b1 - c02b0 - d0
     return x, T1, T2
 
 
@@ -1092,23 +1093,13 @@ def _newton_on_patches(Y, C, K, u, steps):
     """``steps`` Newton steps of :func:`project_on_patches` from the parameters u (k, 2):
     (the clamped parameters, the last unclamped ones, the last step's size).
 
-    The arithmetic of :func:`nagata_point` and of the step, each product and sum in the
-    same order (the same numbers to the bit), with fewer numpy calls: the products that the
-    point and its tangents share computed once, the dot products with the fixed
-    coefficients in one einsum, the clamp without fancy indexing."""
-    p0, p1, p2 = C[:, 0], C[:, 1], C[:, 2]
-    c01, c12, c02 = K[:, 0], K[:, 1], K[:, 2]
+    The dot products with the fixed coefficients are taken in one einsum, the clamp
+    without fancy indexing (fewer numpy calls: the cost is per call, not per point)."""
     # the Hessian's coefficients: x_11 = -2 c01, x_22 = -2 c02, x_12 = c12 - c01 - c02
     KK = np.stack([K[:, 0], K[:, 2], K[:, 0] + K[:, 2] - K[:, 1]], axis=1)
     for _ in range(steps):
-        b1, b2 = u[:, 0:1], u[:, 1:2]
-        b0 = 1.0 - (b1 + b2)
-        # nagata_point(b, C, K), its products shared
-        c01b0, c12b1, c02b0 = c01 * b0, c12 * b1, c02 * b0
-        x = b0 * p0 + b1 * p1 + b2 * p2 - c01b0 * b1 - c12b1 * b2 - c02b0 * b2
-        d0 = p0 - c01 * b1 - c02 * b2
-        T = np.stack([p1 - c01b0 - c12 * b2 - d0, p2 - c12b1 - c02b0 - d0], axis=1)
-        T1, T2 = T[:, 0], T[:, 1]
+        x, T1, T2 = nagata_point(np.column_stack([1.0 - (u[:, 0] + u[:, 1]), u]), C, K)
+        T = np.stack([T1, T2], axis=1)
         r = Y - x
         rT = np.einsum("ij,ikj->ik", r, T)
         rK = np.einsum("ij,ikj->ik", r, KK)

@@ -6,7 +6,7 @@ the penalty contact, pressure K g_n, sinks it by q / K; the scene's validation o
 import pytest
 
 import forming
-from conftest import ROOT, read_history  # noqa: F401
+from conftest import ROOT, assert_partitions_agree, read_history, run_mpi, write_scene  # noqa: F401
 
 M, G = 0.6, 9.80665              # kg/m^2 (a glass fabric), m/s^2
 Q = M * G * 1e-6                 # N/mm^2
@@ -80,3 +80,50 @@ def test_bad_areal_mass_is_named(value, kinematics):
     with pytest.raises(SceneError) as e:
         forming.Scene.from_dict(raw)
     assert "blank.areal_mass" in str(e.value)
+
+
+@pytest.mark.mpi
+def test_two_ranks_match_serial(tmp_path):
+    """The weight on 2 ranks: the serial history to 1e-8 of each column's scale (the lab
+    tests' criterion), on a finer blank (64 cells, so both ranks own some)."""
+    text = f"""
+name = "weight"
+[blank]
+kinematics = "shell"
+size = [{SIDE}, {SIDE}]
+thickness = 2.0
+z = {-Z0}
+symmetry = "quarter"
+mesh_size = 6.25
+degree = 2
+areal_mass = {M}
+[material]
+model = "svk-orthotropic"
+E1 = 100.0
+E2 = 100.0
+nu12 = 0.3
+G12 = 38.0
+[[tools]]
+name = "die"
+shape = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 0.0, 1.0]
+[contact]
+method = "penalty"
+stiffness = {K}
+[process]
+steps = 2
+[solver]
+rtol = 1e-12
+atol = 1e-14
+[output]
+images = false
+checkpoint_every = 0
+"""
+    path = write_scene(tmp_path / "weight.toml", text)
+    serial = forming.run(forming.Scene.load(path), out=tmp_path / "serial")
+    assert serial.converged
+    run_mpi(["run", path, "--out", tmp_path / "mpi", "--quiet"])
+    hist = read_history(tmp_path / "serial" / "history.csv")
+    assert hist[-1]["die_force_N"] == pytest.approx(Q * SIDE**2, rel=1e-6)
+    assert_partitions_agree(hist, read_history(tmp_path / "mpi" / "history.csv"), rtol=1e-8)
