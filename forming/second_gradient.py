@@ -473,6 +473,70 @@ class SecondGradient:
                            quadrature_degree=self.quadrature_degree)
 
 
+    def frozen_frame_hessian(self, u, v, du, dS, ds_terms=()) -> ufl.Form:
+        r"""The Hessian of :meth:`energy` with the yarns' frame frozen at ``u``: every
+        measure s(F; H) is linear in its direction H (grad grad, or a jump j x n x n), and
+        this bilinear form keeps F = F(u) in its coefficients but does not differentiate
+        them:
+
+            int sum c s(F; G[v]) s(F; G[du]) dx
+            - int_dS avg(sum c (s(F; G[v]) s(F; j[du] n n) + s(F; G[du]) s(F; j[v] n n)))
+            + int_dS eta a / h_F j[v] . j[du]           (and the same on ``ds_terms``).
+
+        Every term it leaves out has a factor s(F; G) or s(F; j x n x n) (the yarns'
+        bending gradients, the jumps of grad u): it equals the exact Hessian at any
+        homogeneous state (grad grad u = 0, no jump) that satisfies the weak boundary
+        conditions of ``ds_terms``, and differs from it by the order of the bending
+        measures elsewhere. Its kernel has no derivative of the rational functions of F, and
+        FFCx's code for it is smaller and faster than that of the exact second
+        derivative (see benchmarks/reports/interlock-speed.md). Symmetric; same sparsity
+        as the exact Hessian."""
+        from dolfinx import fem
+
+        msh = self.kin.mesh
+        domain = ufl.domain.as_domain(msh)
+        q = _degrees(self.quadrature_degree, u, domain)
+        D = self.kin.D_np
+        c = {name: fem.Constant(msh, value) for name, value in self.coefficients.items() if value != 0.0}
+        scale = fem.Constant(msh, self.penalty) * fem.Constant(msh, self.stiffness)
+        n = ufl.FacetNormal(domain)
+
+        def pair(frame, hv, hd):
+            return self._measures(frame, hv), self._measures(frame, hd)
+
+        dx = _with_degree(ufl.Measure("dx", domain=domain), q["dx"])
+        frame = self._frame(u)
+        sv, sd = pair(frame, _second_derivative_direction(ufl.grad(ufl.grad(v)), D),
+                      _second_derivative_direction(ufl.grad(ufl.grad(du)), D))
+        a = sum(c[k] * sv[k] * sd[k] for k in sv) * dx
+
+        jv, jd = ufl.jump(ufl.grad(v), n), ufl.jump(ufl.grad(du), n)
+        consistency = 0
+        for side in ("+", "-"):
+            frame = self._frame(u, side)
+            Gv, Gd = ufl.grad(ufl.grad(v))(side), ufl.grad(ufl.grad(du))(side)
+            sGv, sGd = pair(frame, _second_derivative_direction(Gv, D), _second_derivative_direction(Gd, D))
+            sJv, sJd = pair(frame, _jump_direction(jv, n("+"), D), _jump_direction(jd, n("+"), D))
+            consistency += 0.5 * sum(c[k] * (sGv[k] * sJd[k] + sGd[k] * sJv[k]) for k in sGv)
+        a += (-consistency + scale * inverse_facet_size(domain) * ufl.inner(jv, jd)) * _with_degree(dS, q["dS"])
+
+        for ds, kind in ds_terms:
+            if kind not in KINDS:
+                raise ValueError(f"unknown boundary kind {kind!r}: one of {KINDS}")
+            jbv, jbd = ufl.dot(ufl.grad(v), n), ufl.dot(ufl.grad(du), n)
+            if kind == "mirror":
+                N = _embedded_normal(n, u.ufl_shape[0])
+                jbv, jbd = jbv - ufl.inner(jbv, N) * N, jbd - ufl.inner(jbd, N) * N
+            frame = self._frame(u)
+            G = (ufl.grad(ufl.grad(v)), ufl.grad(ufl.grad(du)))
+            sGv, sGd = pair(frame, _second_derivative_direction(G[0], D), _second_derivative_direction(G[1], D))
+            sJv, sJd = pair(frame, _jump_direction(jbv, n, D), _jump_direction(jbd, n, D))
+            boundary = sum(c[k] * (sGv[k] * sJd[k] + sGd[k] * sJv[k]) for k in sGv)
+            a += (-boundary + scale * inverse_facet_size(domain, interior=False) * ufl.inner(jbv, jbd)) \
+                * _with_degree(ds, q["ds"])
+        return a
+
+
 def shell_bending(bending, kin, penalty: float = 10.0, **kwargs) -> SecondGradient:
     """The fabric's bending stiffness B (N.mm, a number or [warp, weft]) of a shell:
     1/2 B (k1^2 + k2^2) per unit area with its C0-IP terms (a :class:`SecondGradient`

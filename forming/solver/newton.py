@@ -227,8 +227,7 @@ class NonlinearSolver:
         self.reason = 0
         #: ``solver.bending_jacobian = "increment"``: the bending's Jacobian assembled at the
         #: first Newton iteration of each solve only (:meth:`refresh_held`)
-        if cfg.get("bending_jacobian", "iteration") == "increment" and not self.blocked:
-            self.F.hold(HELD_EFFECTS)
+        #: (EffectForms(held=HELD_EFFECTS) in _compile)
         self.system = FieldSystem(self)
         self._connect(self.system)
         opts = PETSc.Options()
@@ -254,7 +253,10 @@ class NonlinearSolver:
                 self.F, self.J = fem.form(F), fem.form(J)
             else:
                 #: one residual and one Jacobian form per effect (forming.solver.assembly)
-                self.F = EffectForms(problem)
+                #: held (solver.bending_jacobian = "increment"): HELD_EFFECTS, each compiled
+                #: as its held Jacobian if it has one (forming.solver.assembly.held_jacobian)
+                held = HELD_EFFECTS if cfg.get("bending_jacobian", "iteration") == "increment" else ()
+                self.F = EffectForms(problem, held=held)
                 self.J = self.F.J
             self.energy = fem.form(problem.total_energy()) if use_energy else None
             self.strain_energy = fem.form(problem.strain_energy())
