@@ -89,27 +89,6 @@ def effect_residuals(problem):
     return out
 
 
-def held_jacobian(problem, name):
-    """The bilinear form assembled for effect ``name``'s Jacobian when it is held
-    (``solver.bending_jacobian = "increment"``), or None for its exact one.
-
-    A solid's second gradient (C0 interior penalty) is held as its Hessian with the yarns'
-    frame frozen (forming.second_gradient.SecondGradient.frozen_frame_hessian): equal to
-    the exact one wherever grad grad u = 0, and 1.6x cheaper to assemble on the interlock
-    hemisphere (its cell integral 2.8x), with the same Newton iterations there
-    (benchmarks/reports/interlock-speed.md). Shells (the glass hemisphere's bending) and
-    the micromorphic form keep their exact Jacobian."""
-    from forming.second_gradient import SecondGradient
-
-    for t in problem.terms:
-        model = getattr(t, "model", None)
-        if (t.name == name and isinstance(model, SecondGradient) and model.kin.kind == "solid"
-                and hasattr(t, "dS")):
-            v, du = ufl.TestFunction(problem.V), ufl.TrialFunction(problem.V)
-            return model.frozen_frame_hessian(problem.u, v, du, t.dS, t.ds_terms)
-    return None
-
-
 class EffectForms:
     """The displacement's residual and Jacobian as one compiled form per effect.
 
@@ -119,40 +98,29 @@ class EffectForms:
     assembling the contact's normal and friction Jacobians apart (:meth:`friction_shares`).
     """
 
-    def __init__(self, problem, held=()):
+    def __init__(self, problem):
         u, V = problem.u, problem.V
         du = ufl.TrialFunction(V)
         parts = effect_residuals(problem)
         self.names = [n for n, _, _ in parts]
         self.F = [fem.form(F) for _, F, _ in parts]
-        self._problem = problem
-        #: effects whose Jacobian is assembled only when :meth:`assemble_matrix` is told to
-        #: refresh (:meth:`hold`), into a matrix of A's structure added to A otherwise
-        self.held = tuple(n for n in self.names if n in held)
-        #: a held effect compiles only its held Jacobian (:func:`held_jacobian`) if it has one
-        self.J = [fem.form(self._held_form(n) or ufl.derivative(F, u, du)) for n, F, _ in parts]
+        self.J = [fem.form(ufl.derivative(F, u, du)) for _, F, _ in parts]
         self.V = V
         #: {contact effect: (its normal Jacobian, its friction Jacobian)}
         self._split = {n: tuple(fem.form(ufl.derivative(f, u, du)) for f in sp)
                        for n, _, sp in parts if sp is not None}
         self.shares = {}
+        #: effects whose Jacobian is assembled only when :meth:`assemble_matrix` is told to
+        #: refresh (:meth:`hold`), into a matrix of A's structure added to A otherwise
+        self.held = ()
         self._H = None
         #: (effect, update) of the terms that refresh data from the current state before
         #: each assembly (a tool mesh's closest points): timed as the term's own effect
         self.updates = [(t.name, t.update) for t in problem.terms if callable(getattr(t, "update", None))]
 
     def hold(self, effects):
-        """Hold the Jacobians of ``effects`` (names) between refreshes. A held effect whose
-        term offers a cheaper Jacobian for it (:func:`held_jacobian`) assembles that one."""
-        new = [n for n in self.names if n in effects and n not in self.held]
+        """Hold the Jacobians of ``effects`` (names) between refreshes."""
         self.held = tuple(n for n in self.names if n in effects)
-        for name in new:
-            a = self._held_form(name)
-            if a is not None:
-                self.J[self.names.index(name)] = fem.form(a)
-
-    def _held_form(self, name):
-        return held_jacobian(self._problem, name) if name in self.held else None
 
     def update(self, times):
         for name, update in self.updates:

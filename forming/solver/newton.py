@@ -227,7 +227,8 @@ class NonlinearSolver:
         self.reason = 0
         #: ``solver.bending_jacobian = "increment"``: the bending's Jacobian assembled at the
         #: first Newton iteration of each solve only (:meth:`refresh_held`)
-        #: (EffectForms(held=HELD_EFFECTS) in _compile)
+        if cfg.get("bending_jacobian", "iteration") == "increment" and not self.blocked:
+            self.F.hold(HELD_EFFECTS)
         self.system = FieldSystem(self)
         self._connect(self.system)
         opts = PETSc.Options()
@@ -253,10 +254,7 @@ class NonlinearSolver:
                 self.F, self.J = fem.form(F), fem.form(J)
             else:
                 #: one residual and one Jacobian form per effect (forming.solver.assembly)
-                #: held (solver.bending_jacobian = "increment"): HELD_EFFECTS, each compiled
-                #: as its held Jacobian if it has one (forming.solver.assembly.held_jacobian)
-                held = HELD_EFFECTS if cfg.get("bending_jacobian", "iteration") == "increment" else ()
-                self.F = EffectForms(problem, held=held)
+                self.F = EffectForms(problem)
                 self.J = self.F.J
             self.energy = fem.form(problem.total_energy()) if use_energy else None
             self.strain_energy = fem.form(problem.strain_energy())
