@@ -8,7 +8,7 @@ Each form is compiled first, then assembled ``--repeat`` times into its matrix /
 the best wall time and the best CPU time of this process are printed (the CPU time is the
 steadier of the two on a shared machine). ``--only NAME`` keeps the terms whose name
 contains NAME. It reaches into the solver's internals (``Process``, ``problem.terms``,
-``solver.J``/``solver.F``): adapt it as they change.
+``solver.F``, an :class:`forming.solver.assembly.EffectForms`): adapt it as they change.
 """
 
 from __future__ import annotations
@@ -51,6 +51,29 @@ def assembler_R(form):
         with b.localForm() as bl:
             bl.set(0.0)
         fp.assemble_vector(b, form)
+    return run
+
+
+def effects_J(solver):
+    """The solver's Jacobian as a Newton iteration assembles it (every effect, the held ones anew)."""
+    from forming.solver.assembly import EffectTimes
+
+    A, times = solver.A, EffectTimes()
+
+    def run():
+        solver.F.assemble_matrix(A, solver.bcs, times, refresh=True)
+    return run
+
+
+def effects_R(solver):
+    from forming.solver.assembly import EffectTimes
+
+    b, times = fp.create_vector(solver.problem.V), EffectTimes()
+
+    def run():
+        with b.localForm() as bl:
+            bl.set(0.0)
+        solver.F.assemble_vector(b, times)
     return run
 
 
@@ -104,7 +127,11 @@ def main(argv=None):
         print(f"{name:18s} {cls:22s} {times} {cs:7.1f}s")
     if not a.no_whole:
         s = proc.solver
-        (jw, jc), (rw, rc) = best_of(assembler_J(s.J), a.repeat), best_of(assembler_R(s.F), a.repeat)
+        if s.blocked:         # one monolithic block form
+            whole_J, whole_R = assembler_J(s.J), assembler_R(s.F[0])
+        else:                 # one form per effect (forming.solver.assembly.EffectForms), every effect anew
+            whole_J, whole_R = effects_J(s), effects_R(s)
+        (jw, jc), (rw, rc) = best_of(whole_J, a.repeat), best_of(whole_R, a.repeat)
         print(f"{'whole form':18s} {'':22s} {jw * 1e3:7.1f}ms {jc * 1e3:7.1f}ms {rw * 1e3:7.1f}ms {rc * 1e3:7.1f}ms")
 
 
