@@ -162,15 +162,18 @@ def zone_a_grid(H, W, rows=8):
             if (i + j + 1.0) * s < L0 / 2]
 
 
+#: the bias extension's yarns in the tests below, K_el/K_sh = 1e4 (the demos' is 1e6): what
+#: their measured figures are for, the softest yarns that pass for nearly inextensible
+K_EL_1E4 = 1.0e3
+
+
 def run_bias(tmp_path, kinematics, hw, h, extra_probes, zone_c=(95.0, 25.0)):
     W = 100.0
     H = hw * W
     L0 = H - W
     d30 = math.sqrt(2.0) * L0 * math.cos(math.radians(30.0)) - L0   # ideal shear 30 degrees
-    # K_el/K_sh = 1e4 (the demos' is 1e6): what the measured figures of the tests below are for,
-    # the softest yarns that pass for nearly inextensible
     over = {"blank.size": [H, W], "blank.mesh_size": h, "output.images": False, "process.steps": 6,
-            "boundary.x_max.displacement": [d30 / 2, 0.0, 0.0], "material.K_el": 1.0e3,
+            "boundary.x_max.displacement": [d30 / 2, 0.0, 0.0], "material.K_el": K_EL_1E4,
             "output.probes": [[0.0, 0.0], list(zone_c)] + extra_probes}
     if kinematics == "solid":
         # one layer of hexahedra, the probes on the mid-plane; soft transverse terms
@@ -272,7 +275,7 @@ def test_bias_extension_force_follows_the_energy_balance(tmp_path, model, h):
     L0 = H - W
     d30 = math.sqrt(2.0) * L0 * math.cos(math.radians(30.0)) - L0
     raw = tomllib.loads((ROOT / "demos" / "bias-extension.toml").read_text())
-    raw["material"]["K_el"] = 1.0e3                 # K_el/K_sh = 1e4, as measured (the demo: 1e6)
+    raw["material"]["K_el"] = K_EL_1E4
     if model == "fabric":
         raw["material"] = tomllib.loads((ROOT / "demos" / "picture-frame.toml").read_text())["material"]
     over = {"blank.size": [H, W], "blank.mesh_size": h, "output.images": False, "process.steps": 6,

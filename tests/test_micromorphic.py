@@ -144,8 +144,8 @@ def test_restart_continues_identically(tmp_path):
 
 @pytest.mark.mpi
 def test_two_ranks_match_serial(tmp_path):
-    sets = ["output.images=false", "blank.mesh_size=5", "process.steps=5", "second_gradient.alpha=1.6", "material.K_el=1e3",
-            "second_gradient.method=micromorphic"]
+    sets = ["output.images=false", "blank.mesh_size=5", "process.steps=5", "second_gradient.alpha=1.6",
+            "second_gradient.method=micromorphic", *(f"{k}={v}" for k, v in AT_1E4.items())]
     path = ROOT / "demos" / "bias-extension.toml"
     serial = forming.run(forming.Scene.load(path, overrides=sets), out=tmp_path / "serial")
     assert serial.converged

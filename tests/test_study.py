@@ -29,7 +29,7 @@ def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
     code = main(["study", str(ROOT / "demos" / "bias-extension.toml"), "--vary", "blank.mesh_size=20,10",
                  "--set", "process.steps=2", "--set", "output.images=false", "--out", str(out), "--quiet",
-                 "--set", "material.K_el=1e3",          # YARNS_1E4 (below)
+                 *YARNS_1E4,
                  "--target", "mean_shear_deg=5%", "--target", "max_shear_deg=1e-6"])
     assert code == 0
     with open(out / "study.csv") as f:
@@ -244,7 +244,8 @@ BIAS = str(ROOT / "demos" / "bias-extension.toml")
 #: the yarns these small studies were measured with (K_el/K_sh = 1e4; the demo's 1e6 needs
 #: more Newton iterations on a 20 mm mesh in 2 steps, and its coarse reaction is not yet at
 #: the kinks' order): the study's mechanics, not the demo's physics
-YARNS_1E4 = ["--set", "material.K_el=1e3"]
+K_EL_1E4 = "material.K_el=1e3"
+YARNS_1E4 = ["--set", K_EL_1E4]
 AS_SHIPPED = ["--set", "process.steps=2", "--set", "output.images=false", "--quiet"]
 CHEAP = [*AS_SHIPPED, *YARNS_1E4]
 SAME = ["dofs", "steps", "newton_iterations", "converged", *QUANTITIES]
@@ -333,7 +334,7 @@ def test_the_table_is_written_as_each_variant_is_known(study, tmp_path):
     def progress(line):
         seen.append((line, [r["variant"] for r in _csv(out)]))
 
-    scene = Scene.load(BIAS, overrides=["process.steps=2", "output.images=false", "material.K_el=1e3"])
+    scene = Scene.load(BIAS, overrides=["process.steps=2", "output.images=false", K_EL_1E4])
     run_study(scene, {"blank.mesh_size": [20, 10]}, out=out, progress=progress)
     assert [s[1] for s in seen] == [["0"], ["0", "1"]]
     assert all("already complete, not run again" in s[0] for s in seen)

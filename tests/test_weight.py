@@ -3,6 +3,8 @@ flat die under its weight alone. Its equilibrium is the weight balance: the die 
 the whole weight, q A (q = m g, the full blank's area A, also for a quarter model), and
 the penalty contact, pressure K g_n, sinks it by q / K; the scene's validation of the key."""
 
+import tomllib
+
 import pytest
 
 import forming
@@ -18,30 +20,63 @@ SIDE = 100.0                     # mm, the full blank's side
 Z0 = 1e-3
 
 
+#: the shell scene, quarter, one increment; :func:`scene` varies it, the 2-rank test runs it
+#: from a file (the same text)
+SCENE = f"""
+name = "weight"
+[blank]
+kinematics = "shell"
+size = [{SIDE}, {SIDE}]
+thickness = 2.0
+z = {-Z0}
+symmetry = "quarter"
+mesh_size = 25.0
+degree = 2
+areal_mass = {M}
+[material]
+model = "svk-orthotropic"
+E1 = 100.0
+E2 = 100.0
+nu12 = 0.3
+G12 = 38.0
+[[tools]]
+name = "die"
+shape = "plane"
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 0.0, 1.0]
+[contact]
+method = "penalty"
+stiffness = {K}
+[process]
+steps = 1
+[solver]
+rtol = 1e-12
+atol = 1e-14
+[output]
+images = false
+checkpoint_every = 0
+"""
+
+
 def material(kinematics):
-    m = {"model": "svk-orthotropic", "E1": 100.0, "E2": 100.0, "nu12": 0.3, "G12": 38.0}
+    m = tomllib.loads(SCENE)["material"]
     if kinematics == "solid":
         m.update(E3=100.0, nu13=0.3, nu23=0.3, G13=38.0, G23=38.0)
     return m
 
 
 def scene(kinematics, areal_mass=M, symmetry="quarter"):
-    blank = {"kinematics": kinematics, "size": [SIDE, SIDE], "thickness": 2.0, "z": -Z0, "symmetry": symmetry,
-             "mesh_size": 25.0, "degree": 2}
+    raw = tomllib.loads(SCENE)
+    blank = raw["blank"]
+    blank.update(kinematics=kinematics, symmetry=symmetry)
     if kinematics == "solid":
         blank.update(cell="hexahedron", layers=1)
-    if areal_mass is not None:
+    if areal_mass is None:
+        del blank["areal_mass"]
+    else:
         blank["areal_mass"] = areal_mass
-    return forming.Scene.from_dict({
-        "name": "weight",
-        "blank": blank,
-        "material": material(kinematics),
-        "tools": [{"name": "die", "shape": "plane", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}],
-        "contact": {"method": "penalty", "stiffness": K},
-        "process": {"steps": 1},
-        "solver": {"rtol": 1e-12, "atol": 1e-14},
-        "output": {"images": False, "checkpoint_every": 0},
-    })
+    raw["material"] = material(kinematics)
+    return forming.Scene.from_dict(raw)
 
 
 @pytest.mark.parametrize("kinematics", ["shell", "solid"])
@@ -86,44 +121,11 @@ def test_bad_areal_mass_is_named(value, kinematics):
 def test_two_ranks_match_serial(tmp_path):
     """The weight on 2 ranks: the serial history to 1e-8 of each column's scale (the lab
     tests' criterion), on a finer blank (64 cells, so both ranks own some)."""
-    text = f"""
-name = "weight"
-[blank]
-kinematics = "shell"
-size = [{SIDE}, {SIDE}]
-thickness = 2.0
-z = {-Z0}
-symmetry = "quarter"
-mesh_size = 6.25
-degree = 2
-areal_mass = {M}
-[material]
-model = "svk-orthotropic"
-E1 = 100.0
-E2 = 100.0
-nu12 = 0.3
-G12 = 38.0
-[[tools]]
-name = "die"
-shape = "plane"
-point = [0.0, 0.0, 0.0]
-normal = [0.0, 0.0, 1.0]
-[contact]
-method = "penalty"
-stiffness = {K}
-[process]
-steps = 2
-[solver]
-rtol = 1e-12
-atol = 1e-14
-[output]
-images = false
-checkpoint_every = 0
-"""
-    path = write_scene(tmp_path / "weight.toml", text)
-    serial = forming.run(forming.Scene.load(path), out=tmp_path / "serial")
+    finer = ["blank.mesh_size=6.25", "process.steps=2"]
+    path = write_scene(tmp_path / "weight.toml", SCENE)
+    serial = forming.run(forming.Scene.load(path, overrides=finer), out=tmp_path / "serial")
     assert serial.converged
-    run_mpi(["run", path, "--out", tmp_path / "mpi", "--quiet"])
+    run_mpi(["run", path, *(a for f in finer for a in ("--set", f)), "--out", tmp_path / "mpi", "--quiet"])
     hist = read_history(tmp_path / "serial" / "history.csv")
     assert hist[-1]["die_force_N"] == pytest.approx(Q * SIDE**2, rel=1e-6)
     assert_partitions_agree(hist, read_history(tmp_path / "mpi" / "history.csv"), rtol=1e-8)
